@@ -1,0 +1,75 @@
+# `make run` runs the quick sweep, `make test` the whole test suite; both set the workspace up first.
+# The set-up steps run only when their inputs changed, so a no-change set-up is a no-op.
+SHELL := /bin/bash
+.SHELLFLAGS := -euo pipefail -c
+.DEFAULT_GOAL := run
+
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
+VENV := .venv
+PYTHON := $(VENV)/bin/python
+ENV := source scripts/ros-env.sh
+LOCK_STAMP := $(VENV)/requirements.lock.stamp
+BUILD_STAMP := install/colcon-build.stamp
+WRAPPERS := $(VENV)/bin/vs-orchestrate $(VENV)/bin/vs-bag
+# Files and directories (a directory's mtime catches added and removed files) under src/.
+SRC := $(shell find src \( -name __pycache__ -o -name '*.egg-info' -o -name .pytest_cache \) -prune -o -print)
+PYTEST_ARGS ?=
+
+.PHONY: setup run test bench lock clean distclean
+
+setup: $(BUILD_STAMP) $(WRAPPERS)
+
+run: setup
+	$(VENV)/bin/vs-orchestrate sweep --config configs/quick.yaml --out results/quick
+
+test: setup
+	$(ENV) && python -m pytest -q tests $(PYTEST_ARGS)
+
+bench: setup
+	@$(ENV) && shopt -s nullglob && files=(benchmarks/*.py) && \
+	if [ $${#files[@]} -eq 0 ]; then echo "no benchmarks in benchmarks/"; fi && \
+	for f in "$${files[@]}"; do echo "== $$f"; python "$$f"; done
+
+$(PYTHON):
+	@if command -v python3.11 >/dev/null; then py=python3.11; else py=python3; fi; \
+	echo "creating $(VENV) with $$py"; "$$py" -m venv $(VENV)
+
+# Reinstall only when the lock's content changed (a newer mtime alone just refreshes the stamp).
+$(LOCK_STAMP): requirements.lock | $(PYTHON)
+	@sum=$$(sha256sum requirements.lock | cut -d' ' -f1); \
+	if [ "$$(cat $@ 2>/dev/null)" != "$$sum" ]; then \
+	  echo "pip install -r requirements.lock"; \
+	  $(PYTHON) -m pip install -q --disable-pip-version-check -r requirements.lock; \
+	fi; \
+	echo "$$sum" > $@
+
+$(BUILD_STAMP): $(LOCK_STAMP) colcon.meta $(SRC)
+	VS_ENV_NO_INSTALL=1 $(ENV) && colcon build --metas colcon.meta --base-paths src
+	touch $@
+
+define wrapper
+	@printf '%s\n' '#!/usr/bin/env bash' \
+	  '# Written by `make setup` (see the Makefile); environment from scripts/ros-env.sh.' \
+	  'set -euo pipefail' \
+	  'export VS_VENV="$(CURDIR)/$(VENV)"' \
+	  'source "$(CURDIR)/scripts/ros-env.sh"' \
+	  'exec "$$VS_VENV/bin/python" -m $(1) "$$@"' > $@
+	@chmod +x $@
+endef
+
+$(VENV)/bin/vs-orchestrate: Makefile | $(PYTHON)
+	$(call wrapper,vs_orchestrator.cli)
+
+$(VENV)/bin/vs-bag: Makefile | $(PYTHON)
+	$(call wrapper,vs_orchestrator.bag_cli)
+
+# Re-pin the whole venv after changing requirements.in and installing it into .venv.
+lock: | $(PYTHON)
+	$(PYTHON) scripts/lock.py > requirements.lock.tmp && mv requirements.lock.tmp requirements.lock
+
+clean:
+	rm -rf build install log
+
+distclean: clean
+	rm -rf $(VENV) results

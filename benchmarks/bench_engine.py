@@ -1,0 +1,87 @@
+"""IBVS episode-steps per second of the batch engine on one core, next to a per-episode loop.
+
+Every episode runs exactly ``STEPS`` control steps (success and steady thresholds set out of
+reach), noise 0.5 px, true depth, t1/t2/t3/t4 starts mixed. Run: `make bench` or
+`python benchmarks/bench_engine.py [--quick]`. Record the printed table in benchmarks/README.md.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse
+import time
+
+import numpy as np
+
+from vs_core import engine, gains, tasks
+from vs_core.camera import interaction_matrix, project
+from vs_core.control import IBVS
+from vs_core.geometry import se3_exp
+from vs_core.halt import HaltCriteria
+from vs_core.noise import episode_seed, standard_normal
+from vs_core.scene import Scene, camera_points
+
+STEPS = 100
+CRITERIA = HaltCriteria(success_px=1e-9, steady_px=1e-12, max_iterations=STEPS)
+SCENE = Scene()
+
+
+def workload(batch: int):
+    specs = [("t1", 90.0), ("t2", -0.5), ("t3", 30.0), ("t4", 40.0)]
+    task_of = [specs[i % 4] for i in range(batch)]
+    starts = np.concatenate([tasks.start_pose(t, np.array([v])) for t, v in task_of])
+    seeds = np.array([episode_seed(0, "ibvs", t, v, 0.5, "true", i) for i, (t, v) in enumerate(task_of)], dtype=np.uint64)
+    return starts, seeds, np.full(batch, 0.5)
+
+
+def per_episode_loop(starts, seeds, noise, g):
+    """The same maths, one episode at a time, with numpy's pinv (no batching)."""
+    X_w, f_star = SCENE.target_points, SCENE.goal_features
+    for b in range(starts.shape[0]):
+        T = starts[b]
+        for k in range(STEPS + 1):
+            X_c = camera_points(T, X_w)
+            f = project(X_c) + noise[b] * standard_normal(seeds[b:b + 1], k, (4, 2))[0]
+            if k == STEPS:
+                break
+            L = interaction_matrix(f, X_c[:, 2])
+            twist = -g * (np.linalg.pinv(L) @ (f - f_star).ravel())
+            T = T @ se3_exp(twist)
+
+
+def measure(fn, repeats: int) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="smaller batches, one repeat")
+    args = ap.parse_args()
+    g = gains.load_gains("ibvs")
+    law = IBVS(engine.scene_goal(SCENE), g)
+    sizes = (1, 64, 1024) if args.quick else (1, 64, 1024, 8192)
+    print(f"IBVS, {STEPS} steps per episode, one thread (OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']})")
+    loop_starts, loop_seeds, loop_noise = workload(16)
+    loop_s = measure(lambda: per_episode_loop(loop_starts, loop_seeds, loop_noise, g), 1 if args.quick else 3)
+    loop_rate = 16 * STEPS / loop_s
+    print(f"{'engine':<22} {'batch':>6} {'episode-steps/s':>16} {'vs loop':>8}")
+    print(f"{'per-episode loop':<22} {1:>6} {loop_rate:>16,.0f} {1.0:>7.1f}x")
+    for B in sizes:
+        starts, seeds, noise = workload(B)
+        repeats = 1 if args.quick else max(1, min(5, 8192 // B))
+        dt = measure(lambda: engine.run(law, starts, seeds, noise, "true", SCENE, CRITERIA), repeats)
+        rate = B * STEPS / dt
+        print(f"{'batch engine':<22} {B:>6} {rate:>16,.0f} {rate / loop_rate:>7.1f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,17 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>vs_core</name>
+  <version>0.1.0</version>
+  <description>Pure-numpy core of the visual-servo workbench: cameras, features, control laws, tasks (no ROS).</description>
+  <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>python3-numpy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""Pure-numpy visual-servo core: no ROS imports allowed in this package."""

@@ -1,0 +1,50 @@
+"""Pinhole camera in pixels and the point-feature interaction matrix.
+
+Pixel coordinates (u, v) are relative to the principal point, u right, v down, in the
+camera optical frame (x right, y down, z forward). The image plane is unbounded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+FOCAL_PX = 780.0
+"""Paper section 6: focal length 7.8 mm over 10 um pixels."""
+
+
+def project(X_c: np.ndarray, focal_px: float | np.ndarray = FOCAL_PX) -> np.ndarray:
+    """Perspective projection of camera-frame points X_c (..., N, 3) [m] -> pixels (..., N, 2).
+
+    Points at z <= 0 project to finite nonsense; callers check depth (see ``halt``).
+    """
+    X_c = np.asarray(X_c, dtype=float)
+    if X_c.ndim < 2 or X_c.shape[-1] != 3:
+        raise ValueError(f"X_c must have shape (..., N, 3), got {X_c.shape}")
+    focal = np.asarray(focal_px, dtype=float)[..., None, None]
+    z = X_c[..., 2:3]
+    z = np.where(z == 0.0, np.finfo(float).tiny, z)
+    return focal * X_c[..., :2] / z
+
+
+def interaction_matrix(f: np.ndarray, z: np.ndarray, focal_px: float | np.ndarray = FOCAL_PX) -> np.ndarray:
+    """Interaction matrix L (..., 2N, 6) of N pixel points, with ``f_dot = L @ (v, w)``.
+
+    f (..., N, 2) [px], z (..., N) [m]; rows are interleaved (u_0, v_0, u_1, v_1, ...), the
+    order of ``f.reshape(..., 2N)``. The camera twist (v, w) is in the camera frame.
+    This is -1 times the paper's eq. 2 (its J maps the twist of the points, see SPEC.md).
+    """
+    f = np.asarray(f, dtype=float)
+    z = np.asarray(z, dtype=float)
+    if f.ndim < 2 or f.shape[-1] != 2:
+        raise ValueError(f"f must have shape (..., N, 2), got {f.shape}")
+    if z.shape[-1:] != f.shape[-2:-1]:
+        raise ValueError(f"z must have shape (..., {f.shape[-2]}) to match f {f.shape}, got {z.shape}")
+    lam = np.asarray(focal_px, dtype=float)[..., None]
+    u, v = f[..., 0], f[..., 1]
+    shape = np.broadcast_shapes(u.shape, z.shape, lam.shape)
+    u, v, z = np.broadcast_to(u, shape), np.broadcast_to(v, shape), np.broadcast_to(z, shape)
+    lam = np.broadcast_to(lam, shape)
+    zero = np.zeros(shape)
+    row_u = np.stack([-lam / z, zero, u / z, u * v / lam, -(lam**2 + u**2) / lam, v], -1)
+    row_v = np.stack([zero, -lam / z, v / z, (lam**2 + v**2) / lam, -u * v / lam, -u], -1)
+    return np.stack([row_u, row_v], -2).reshape(shape[:-1] + (2 * shape[-1], 6))

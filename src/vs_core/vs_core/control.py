@@ -1,0 +1,222 @@
+"""Visual-servo control laws as pure functions of the measured features (paper section 2).
+
+Every law maps measured features f (..., N, 2) [px] and depth estimates z (..., N) [m] to a
+camera twist (v, w) (..., 6) in the camera frame [m/iteration, rad/iteration] (a node scales
+by its rate), plus a per-episode status and the law's per-episode state.
+
+Sign convention (SPEC.md "Controllers"): ``f_dot = L (v, w)`` with L from
+``camera.interaction_matrix``; the paper's J is -L. Gains are the diagonal of the paper's
+6x6 Gamma in the order (Tx, Ty, Tz, wx, wy, wz); in a partitioned law each partition's
+gain multiplies its own term, and the coupling term removes the image motion of the velocity
+the other partition actually sends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from vs_core.camera import FOCAL_PX, interaction_matrix
+from vs_core.linalg import lstsq
+
+INTERACTIONS = ("current", "goal", "mean")
+
+
+class LawStatus(enum.IntEnum):
+    """Why a law could or could not produce a twist for an episode."""
+
+    OK = 0
+    SINGULAR_JACOBIAN = 1
+    HOMOGRAPHY_FAILED = 2
+    NO_VALID_DECOMPOSITION = 3
+
+
+@dataclass(frozen=True)
+class Goal:
+    """What a law servoes to: goal features f* (..., N, 2) [px], their depths z* (..., N) [m]."""
+
+    features: np.ndarray
+    depths: np.ndarray
+    focal_px: float = FOCAL_PX
+
+    def __post_init__(self) -> None:
+        f = np.asarray(self.features, dtype=float)
+        z = np.asarray(self.depths, dtype=float)
+        if f.ndim < 2 or f.shape[-1] != 2 or f.shape[-2] < 3:
+            raise ValueError(f"goal features must have shape (..., N, 2) with N >= 3, got {f.shape}")
+        if z.shape[-1:] != f.shape[-2:-1]:
+            raise ValueError(f"goal depths must have shape (..., {f.shape[-2]}), got {z.shape}")
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(z)) and np.all(z > 0)):
+            raise ValueError("goal features must be finite and goal depths finite and positive")
+        if not (np.isfinite(self.focal_px) and self.focal_px > 0):
+            raise ValueError(f"focal_px must be positive, got {self.focal_px!r}")
+        object.__setattr__(self, "features", f)
+        object.__setattr__(self, "depths", z)
+
+    @property
+    def n_points(self) -> int:
+        return self.features.shape[-2]
+
+
+@dataclass(frozen=True)
+class LawOutput:
+    """twist (..., 6) [per iteration]; status (...) LawStatus values; state for the next step."""
+
+    twist: np.ndarray
+    status: np.ndarray
+    state: Any
+
+
+def point_error(f: np.ndarray, f_star: np.ndarray) -> np.ndarray:
+    """Stacked point error e = f - f* (..., 2N), interleaved like ``interaction_matrix`` rows."""
+    d = np.asarray(f, dtype=float) - f_star
+    return d.reshape(d.shape[:-2] + (-1,))
+
+
+def interaction(goal: Goal, f: np.ndarray, z: np.ndarray, choice: str) -> np.ndarray:
+    """L (..., 2N, 6) at the current features (``current``), at the goal (``goal``) or their
+    mean (``mean``), as ViSP's vpServo CURRENT / DESIRED / MEAN."""
+    if choice == "current":
+        return interaction_matrix(f, z, goal.focal_px)
+    L_goal = interaction_matrix(goal.features, goal.depths, goal.focal_px)
+    if choice == "goal":
+        return np.broadcast_to(L_goal, np.broadcast_shapes(f.shape[:-2], L_goal.shape[:-2]) + L_goal.shape[-2:])
+    if choice == "mean":
+        return 0.5 * (interaction_matrix(f, z, goal.focal_px) + L_goal)
+    raise ValueError(f"interaction must be one of {INTERACTIONS}, got {choice!r}")
+
+
+def check_gains(gains: np.ndarray) -> np.ndarray:
+    g = np.asarray(gains, dtype=float)
+    if g.shape[-1:] != (6,):
+        raise ValueError(f"gains must have shape (..., 6) (Tx, Ty, Tz, wx, wy, wz), got {g.shape}")
+    if not np.all(np.isfinite(g)) or np.any(g < 0):
+        raise ValueError(f"gains must be finite and non-negative, got {g}")
+    return g
+
+
+def _status(ok: np.ndarray, failure: LawStatus) -> np.ndarray:
+    return np.where(ok, LawStatus.OK, failure).astype(np.int8)
+
+
+@dataclass(frozen=True)
+class Law:
+    """What every law has: its goal, gains (6,) or per episode (B, 6), interaction choice."""
+
+    goal: Goal
+    gains: np.ndarray
+    interaction: str = "current"
+    name: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "gains", check_gains(self.gains))
+        if self.interaction not in INTERACTIONS:
+            raise ValueError(f"interaction must be one of {INTERACTIONS}, got {self.interaction!r}")
+
+    def take(self, index: np.ndarray) -> "Law":
+        """The law for the episodes ``index`` of its batch, where gains are per episode."""
+        if self.gains.ndim == 1:
+            return self
+        return dataclasses.replace(self, gains=self.gains[index])
+
+    def initial_state(self, batch_shape: tuple[int, ...]) -> Any:
+        return None
+
+
+@dataclass(frozen=True)
+class IBVS(Law):
+    """Classic IBVS (paper eqs. 1-3): ``(v, w) = -Gamma L^+ (f - f*)``, L stacked over all points."""
+
+    name: ClassVar[str] = "ibvs"
+
+    def __call__(self, f: np.ndarray, z: np.ndarray, state: None = None) -> LawOutput:
+        L = interaction(self.goal, f, z, self.interaction)
+        x, ok = lstsq(L, point_error(f, self.goal.features))
+        return LawOutput(-self.gains * x, _status(ok, LawStatus.SINGULAR_JACOBIAN), None)
+
+
+LAWS: dict[str, type] = {IBVS.name: IBVS}
+
+
+def make_law(method: str, goal: Goal, gains: np.ndarray, interaction: str = "current"):
+    """The control law of ``method`` (one of ``LAWS``) for ``goal`` with diagonal ``gains`` (..., 6)."""
+    try:
+        cls = LAWS[method]
+    except KeyError:
+        raise ValueError(f"unknown method {method!r}; allowed: {', '.join(LAWS)}") from None
+    return cls(goal=goal, gains=gains, interaction=interaction)
+
+
+def polygon_sigma(f: np.ndarray) -> np.ndarray:
+    """sigma (...) [px]: square root of the area of the feature polygon f (..., N, 2), points in order."""
+    u, v = f[..., 0], f[..., 1]
+    twice_area = np.sum(u * np.roll(v, -1, axis=-1) - np.roll(u, -1, axis=-1) * v, axis=-1)
+    return np.sqrt(np.abs(twice_area) / 2.0)
+
+
+def longest_segment(f_star: np.ndarray) -> tuple[int, int]:
+    """Indices (i, j), i < j, of the longest segment between points of f_star (N, 2); ties go to
+    the lowest indices (SPEC.md), with a relative tolerance so that round-off cannot break them."""
+    f_star = np.asarray(f_star, dtype=float)
+    if f_star.ndim != 2:
+        raise ValueError(f"the segment is chosen on one goal, shape (N, 2); got {f_star.shape}")
+    n = f_star.shape[0]
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    lengths = np.array([np.linalg.norm(f_star[j] - f_star[i]) for i, j in pairs])
+    return pairs[int(np.argmax(lengths >= lengths.max() * (1.0 - 1e-9)))]
+
+
+def segment_angle(f: np.ndarray, i: int, j: int) -> np.ndarray:
+    """Angle (...) [rad] between the u axis and the directed segment from point i to point j."""
+    d = f[..., j, :] - f[..., i, :]
+    return np.arctan2(d[..., 1], d[..., 0])
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to (-pi, pi]."""
+    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(w == -np.pi, np.pi, w)
+
+
+PCSH_XY = [0, 1, 3, 4]  # Tx, Ty, wx, wy
+PCSH_Z = [2, 5]  # Tz, wz
+
+
+@dataclass(frozen=True)
+class PCSH(Law):
+    """Corke & Hutchinson's partitioned IBVS (paper eqs. 10-13).
+
+    ``Tz = g_Tz ln(sigma*/sigma)`` (eq. 12) and ``wz = g_wz wrap(theta - theta*)`` (eq. 13 in this
+    frame), then ``r_xy = -Gamma_xy L_xy^+ e - L_xy^+ L_z r_z`` (eq. 11) for (Tx, Ty, wx, wy).
+    """
+
+    name: ClassVar[str] = "pcsh"
+
+    def __call__(self, f: np.ndarray, z: np.ndarray, state: None = None) -> LawOutput:
+        f = np.asarray(f, dtype=float)
+        f_star = self.goal.features
+        i, j = longest_segment(f_star if f_star.ndim == 2 else f_star.reshape(-1, *f_star.shape[-2:])[0])
+        sigma, sigma_star = polygon_sigma(f), polygon_sigma(f_star)
+        sigma_ok = sigma > 0
+        tz = self.gains[..., 2] * np.log(sigma_star / np.where(sigma_ok, sigma, 1.0))
+        wz = self.gains[..., 5] * wrap_angle(segment_angle(f, i, j) - segment_angle(f_star, i, j))
+        L = interaction(self.goal, f, z, self.interaction)
+        L_xy, L_z = L[..., PCSH_XY], L[..., PCSH_Z]
+        r_z = np.stack(np.broadcast_arrays(tz, wz), -1)
+        e = point_error(f, f_star)
+        coupling = np.sum(L_z * r_z[..., None, :], axis=-1)
+        x_e, ok_e = lstsq(L_xy, e)
+        x_c, _ = lstsq(L_xy, coupling)
+        r_xy = -self.gains[..., PCSH_XY] * x_e - x_c
+        ok = ok_e & sigma_ok
+        twist = np.zeros(np.broadcast_shapes(r_xy.shape[:-1], r_z.shape[:-1]) + (6,))
+        twist[..., PCSH_XY] = r_xy
+        twist[..., PCSH_Z] = r_z
+        return LawOutput(np.where(ok[..., None], twist, 0.0), _status(ok, LawStatus.SINGULAR_JACOBIAN), None)
+
+
+LAWS[PCSH.name] = PCSH

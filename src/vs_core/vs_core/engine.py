@@ -1,0 +1,179 @@
+"""The batch engine: many episodes of one control law as one array program.
+
+Episodes that halt are removed from the working arrays, so every step only computes the
+running ones. Each episode's arithmetic is independent of the others (per-episode noise
+streams, elementwise linear algebra), so its result does not depend on its batch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from vs_core.camera import project
+from vs_core.control import Goal, LawStatus
+from vs_core.geometry import se3_exp
+from vs_core.halt import Halt, HaltCriteria, Tracker, law_failure_halt, observe
+from vs_core.noise import standard_normal
+from vs_core.scene import Scene, camera_points, depth_estimate
+
+METRICS = (
+    "iterations",
+    "final_error_px",
+    "final_error_true_px",
+    "max_feature_excursion_px",
+    "max_camera_excursion_m",
+    "max_camera_rotation_deg",
+)
+
+
+def scene_goal(scene: Scene) -> Goal:
+    """The goal of every task: noise-free features and depths at T_wc = I."""
+    return Goal(scene.goal_features, scene.goal_depths, scene.focal_px)
+
+
+@dataclass(frozen=True)
+class Results:
+    """Per-episode outcome, arrays (B,): the metrics of ``METRICS`` and the ``halt`` code."""
+
+    iterations: np.ndarray
+    final_error_px: np.ndarray
+    final_error_true_px: np.ndarray
+    max_feature_excursion_px: np.ndarray
+    max_camera_excursion_m: np.ndarray
+    max_camera_rotation_deg: np.ndarray
+    halt: np.ndarray
+    trajectory: "Trajectory | None" = None
+
+    def row(self, i: int) -> dict:
+        """Episode i as plain Python values, halt as its label."""
+        out = {name: getattr(self, name)[i].item() for name in METRICS}
+        out["halt_reason"] = Halt(int(self.halt[i])).label
+        return out
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Recorded steps, NaN after an episode's halt. K = the longest episode's iterations.
+
+    poses (K+1, B, 4, 4) T_wc; features_true, features_measured (K+1, B, N, 2) [px];
+    twists (K+1, B, 6) [per iteration] (row k is the twist sent after measurement k).
+    """
+
+    poses: np.ndarray
+    features_true: np.ndarray
+    features_measured: np.ndarray
+    twists: np.ndarray
+
+
+def take_state(state: Any, index: np.ndarray) -> Any:
+    """A law state (None or a dataclass of arrays with a leading batch axis) for ``index``."""
+    if state is None:
+        return None
+    return dataclasses.replace(state, **{f.name: getattr(state, f.name)[index] for f in dataclasses.fields(state)})
+
+
+def run(
+    law,
+    start_poses: np.ndarray,
+    seeds: np.ndarray,
+    noise_px: np.ndarray,
+    depth_mode: str,
+    scene: Scene = Scene(),
+    criteria: HaltCriteria = HaltCriteria(),
+    dt: float = 1.0,
+    record: bool = False,
+) -> Results:
+    """Run B episodes of ``law`` (a ``control`` law for ``scene_goal(scene)``) to their halts.
+
+    start_poses (B, 4, 4) T_wc in the goal frame; seeds (B,) uint64 noise streams
+    (``noise.episode_seed``); noise_px (B,) standard deviation [px] on u and v of every point;
+    depth_mode one of ``scene.DEPTH_MODES``; dt the duration of one iteration in the twist's
+    time unit.
+    """
+    start_poses = np.asarray(start_poses, dtype=float)
+    if start_poses.ndim != 3 or start_poses.shape[1:] != (4, 4):
+        raise ValueError(f"start_poses must have shape (B, 4, 4), got {start_poses.shape}")
+    B = start_poses.shape[0]
+    seeds = np.broadcast_to(np.asarray(seeds, dtype=np.uint64), (B,))
+    noise_px = np.broadcast_to(np.asarray(noise_px, dtype=float), (B,))
+    if np.any(~np.isfinite(noise_px) | (noise_px < 0)):
+        raise ValueError("noise_px must be finite and non-negative")
+    depth_estimate(depth_mode, np.ones(1), np.ones(1), scene.goal_depth_m)
+
+    X_w = scene.target_points
+    f_star = scene.goal_features
+    n_points = X_w.shape[0]
+    fields = {name: np.zeros(B) for name in METRICS}
+    fields["iterations"] = np.zeros(B, dtype=np.int64)
+    fields["halt"] = np.zeros(B, dtype=np.int8)
+
+    T = start_poses.copy()
+    X_c = camera_points(T, X_w)
+    z_initial = X_c[..., 2].copy()
+    tracker = Tracker.start(criteria, project(X_c, scene.focal_px))
+    state = law.initial_state((B,))
+    idx = np.arange(B)
+    steps = [] if record else None
+
+    def finish(where: np.ndarray, halt: np.ndarray) -> None:
+        i = idx[where]
+        fields["iterations"][i] = tracker.iteration[where]
+        for name in METRICS[1:]:
+            fields[name][i] = getattr(tracker, name)[where]
+        fields["halt"][i] = halt[where]
+
+    while idx.size:
+        X_c = camera_points(T, X_w)
+        f_true = project(X_c, scene.focal_px)
+        z_true = X_c[..., 2]
+        k = tracker.iteration + 1
+        f_meas = f_true + noise_px[idx, None, None] * standard_normal(seeds[idx], k, (n_points, 2))
+        tracker = observe(tracker, criteria, f_meas, f_true, f_star, z_true, T)
+        if record:
+            steps.append((idx, k, T, f_true, f_meas))
+
+        running = tracker.halt == Halt.RUNNING
+        if not running.all():
+            finish(~running, tracker.halt)
+            idx, T, f_meas, z_true = idx[running], T[running], f_meas[running], z_true[running]
+            tracker, state, law = tracker.take(running), take_state(state, running), law.take(running)
+            if not idx.size:
+                break
+
+        z = depth_estimate(depth_mode, z_true, z_initial[idx], scene.goal_depth_m)
+        out = law(f_meas, z, state)
+        if record:
+            steps.append((idx, None, out.twist))
+        twist, state = out.twist, out.state
+        failed = out.status != LawStatus.OK
+        if failed.any():
+            finish(failed, law_failure_halt(out.status))
+            keep = ~failed
+            idx, T, twist = idx[keep], T[keep], twist[keep]
+            tracker, state, law = tracker.take(keep), take_state(state, keep), law.take(keep)
+        T = T @ se3_exp(twist * dt)
+
+    trajectory = _assemble(steps, B, n_points) if record else None
+    return Results(**fields, trajectory=trajectory)
+
+
+def _assemble(steps: list, B: int, n_points: int) -> Trajectory:
+    K = sum(1 for s in steps if s[1] is not None)
+    poses = np.full((K, B, 4, 4), np.nan)
+    f_true = np.full((K, B, n_points, 2), np.nan)
+    f_meas = np.full((K, B, n_points, 2), np.nan)
+    twists = np.full((K, B, 6), np.nan)
+    k_row = -1
+    for s in steps:
+        if s[1] is not None:
+            k_row += 1
+            idx, _, T, ft, fm = s
+            poses[k_row, idx], f_true[k_row, idx], f_meas[k_row, idx] = T, ft, fm
+        else:
+            idx, _, tw = s
+            twists[k_row, idx] = tw
+    return Trajectory(poses, f_true, f_meas, twists)

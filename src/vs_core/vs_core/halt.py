@@ -1,0 +1,185 @@
+"""Halt criteria and the five metrics of the paper (section 4; SPEC.md "Halt criteria", "Metrics").
+
+Measurement k is taken after k control steps (k = 0 is the start) and is checked before its
+control step. ``observe`` is called once per measurement by the batch engine (many episodes)
+and by the metrics node (one), so both apply the same criteria with the same code.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from vs_core.control import LawStatus
+from vs_core.geometry import rotation_angle
+
+
+class Halt(enum.IntEnum):
+    """Halt reason of an episode; RUNNING while it goes on."""
+
+    RUNNING = 0
+    SUCCESS = 1
+    STEADY = 2
+    MAX_ITERATIONS = 3
+    DIVERGED_RETREAT = 4
+    DIVERGED_DEPTH = 5
+    DIVERGED_FOV = 6
+    SINGULAR_JACOBIAN = 7
+    HOMOGRAPHY_FAILED = 8
+    NO_VALID_DECOMPOSITION = 9
+    NODE_DIED = 10
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+LAW_FAILURE_HALT = {
+    LawStatus.SINGULAR_JACOBIAN: Halt.SINGULAR_JACOBIAN,
+    LawStatus.HOMOGRAPHY_FAILED: Halt.HOMOGRAPHY_FAILED,
+    LawStatus.NO_VALID_DECOMPOSITION: Halt.NO_VALID_DECOMPOSITION,
+}
+
+
+def halt_label(code: int) -> str:
+    return Halt(int(code)).label
+
+
+def halt_from_label(label: str) -> Halt:
+    try:
+        return Halt[label.upper()]
+    except KeyError:
+        raise ValueError(f"unknown halt reason {label!r}; allowed: {', '.join(h.label for h in Halt)}") from None
+
+
+def law_failure_halt(status: np.ndarray) -> np.ndarray:
+    """Halt codes (...) for LawStatus values (...): RUNNING where the law succeeded."""
+    out = np.full(np.shape(status), Halt.RUNNING, dtype=np.int8)
+    for law_status, halt in LAW_FAILURE_HALT.items():
+        out = np.where(status == law_status, halt, out).astype(np.int8)
+    return out
+
+
+@dataclass(frozen=True)
+class HaltCriteria:
+    """Thresholds of the halt criteria, in pixels, metres and iterations."""
+
+    success_px: float = 1.0
+    steady_iterations: int = 5
+    steady_px: float = 0.1
+    max_iterations: int = 300
+    retreat_m: float = 10.0
+    fov_px: float = 3000.0
+
+    def __post_init__(self) -> None:
+        for name in ("success_px", "steady_px", "retreat_m", "fov_px"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"HaltCriteria.{name} must be positive, got {v!r}")
+        for name in ("steady_iterations", "max_iterations"):
+            v = getattr(self, name)
+            if int(v) != v or v < 1:
+                raise ValueError(f"HaltCriteria.{name} must be a positive integer, got {v!r}")
+
+
+def mean_point_error(f: np.ndarray, f_star: np.ndarray) -> np.ndarray:
+    """Mean over points of ||f_i - f_i*|| (...) [px], for f, f_star (..., N, 2)."""
+    return np.mean(np.linalg.norm(f - f_star, axis=-1), axis=-1)
+
+
+@dataclass(frozen=True)
+class Tracker:
+    """Per-episode halt and metric state, all arrays with leading batch shape (...).
+
+    ``errors`` (..., W+1) is a ring of the last W+1 measured errors, W = steady_iterations;
+    ``fov_limit`` (..., N) is max(fov_px, ||f_i|| at k = 0).
+    """
+
+    iteration: np.ndarray
+    errors: np.ndarray
+    fov_limit: np.ndarray
+    final_error_px: np.ndarray
+    final_error_true_px: np.ndarray
+    max_feature_excursion_px: np.ndarray
+    max_camera_excursion_m: np.ndarray
+    max_camera_rotation_deg: np.ndarray
+    halt: np.ndarray
+
+    @classmethod
+    def start(cls, criteria: HaltCriteria, f_true0: np.ndarray) -> "Tracker":
+        """A tracker before measurement 0, for noise-free start features f_true0 (..., N, 2)."""
+        batch = f_true0.shape[:-2]
+        nan = np.full(batch, np.nan)
+        return cls(
+            iteration=np.full(batch, -1, dtype=np.int64),
+            errors=np.full(batch + (criteria.steady_iterations + 1,), np.nan),
+            fov_limit=np.maximum(criteria.fov_px, np.linalg.norm(f_true0, axis=-1)),
+            final_error_px=nan,
+            final_error_true_px=nan.copy(),
+            max_feature_excursion_px=np.zeros(batch),
+            max_camera_excursion_m=np.zeros(batch),
+            max_camera_rotation_deg=np.zeros(batch),
+            halt=np.zeros(batch, dtype=np.int8),
+        )
+
+    def take(self, index: np.ndarray) -> "Tracker":
+        """The trackers of the episodes selected by ``index`` along the first batch axis."""
+        return Tracker(**{k: v[index] for k, v in self.__dict__.items()})
+
+
+def observe(
+    tracker: Tracker,
+    criteria: HaltCriteria,
+    f_measured: np.ndarray,
+    f_true: np.ndarray,
+    f_star: np.ndarray,
+    z_true: np.ndarray,
+    T_wc: np.ndarray,
+) -> Tracker:
+    """Take measurement k = previous + 1 of each episode; return the tracker with its halt.
+
+    f_measured, f_true (..., N, 2) [px]: noisy and noise-free features; f_star (..., N, 2);
+    z_true (..., N) [m] true point depths; T_wc (..., 4, 4) camera poses in the goal frame.
+    ``halt`` is the first criterion that holds, in the order of SPEC.md: divergence (true
+    state, k >= 1), success, steady, max_iterations; RUNNING otherwise.
+    """
+    k = tracker.iteration + 1
+    e = mean_point_error(f_measured, f_star)
+    e_true = mean_point_error(f_true, f_star)
+    window = tracker.errors.shape[-1]
+    errors = tracker.errors.copy()
+    np.put_along_axis(errors, (k % window)[..., None], e[..., None], axis=-1)
+
+    camera_m = np.linalg.norm(T_wc[..., :3, 3], axis=-1)
+    rotation_deg = np.degrees(rotation_angle(T_wc[..., :3, :3]))
+    radius = np.linalg.norm(f_true, axis=-1)
+    behind = np.any(z_true <= 0.0, axis=-1)
+    feature_px = np.where(behind, 0.0, np.max(radius, axis=-1))
+
+    started = k >= 1
+    steady = (k >= criteria.steady_iterations) & (np.max(errors, -1) - np.min(errors, -1) < criteria.steady_px)
+    checks = [
+        (started & (camera_m > criteria.retreat_m), Halt.DIVERGED_RETREAT),
+        (started & behind, Halt.DIVERGED_DEPTH),
+        (started & np.any(radius > tracker.fov_limit, axis=-1), Halt.DIVERGED_FOV),
+        (e < criteria.success_px, Halt.SUCCESS),
+        (steady, Halt.STEADY),
+        (k >= criteria.max_iterations, Halt.MAX_ITERATIONS),
+    ]
+    halt = np.full(k.shape, Halt.RUNNING, dtype=np.int8)
+    for condition, reason in reversed(checks):
+        halt = np.where(condition, reason, halt).astype(np.int8)
+
+    return replace(
+        tracker,
+        iteration=k,
+        errors=errors,
+        final_error_px=e,
+        final_error_true_px=e_true,
+        max_feature_excursion_px=np.maximum(tracker.max_feature_excursion_px, feature_px),
+        max_camera_excursion_m=np.maximum(tracker.max_camera_excursion_m, camera_m),
+        max_camera_rotation_deg=np.maximum(tracker.max_camera_rotation_deg, rotation_deg),
+        halt=halt,
+    )

@@ -1,0 +1,76 @@
+"""Small batched linear algebra, written elementwise over the batch.
+
+Each episode's result is computed by the same sequence of floating-point operations
+whatever the batch size, so a batch of one equals its slice of a batch of many, bit for
+bit, and it is several times faster than LAPACK called once per small matrix.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+RCOND = 1e-10
+"""A Cholesky pivot below RCOND times the largest diagonal of A^T A flags rank deficiency."""
+
+
+def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = RCOND) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares solutions x (..., n) of A x = b for A (..., m, n), b (..., m), m >= n.
+
+    Cholesky factorisation of the normal equations, i.e. ``x = A^+ b`` for A of full column
+    rank. Returns ``(x, ok)``; where ``ok`` (...) is False, A is rank deficient (relative
+    pivot below ``rcond``) or not finite, and x is 0 there, never NaN.
+    """
+    A = np.asarray(A, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if A.ndim < 2 or A.shape[-2] < A.shape[-1]:
+        raise ValueError(f"A must have shape (..., m, n) with m >= n, got {A.shape}")
+    if b.shape[-1:] != A.shape[-2:-1]:
+        raise ValueError(f"b must have shape (..., {A.shape[-2]}) to match A {A.shape}, got {b.shape}")
+    batch = np.broadcast_shapes(A.shape[:-2], b.shape[:-1])
+    m, n = A.shape[-2:]
+    # Batch-last copies: every product below is a contiguous vector operation over episodes.
+    At = np.moveaxis(np.broadcast_to(A, batch + (m, n)).reshape(-1, m, n), 0, -1).copy()
+    bt = np.moveaxis(np.broadcast_to(b, batch + (m,)).reshape(-1, m), 0, -1).copy()
+    M = [[None] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            M[i][j] = _dot(At[:, i], At[:, j])
+    y = [_dot(At[:, i], bt) for i in range(n)]
+    scale = np.max(np.stack([M[i][i] for i in range(n)]), axis=0)
+    ok = np.isfinite(scale) & (scale > 0) & np.all(np.isfinite(np.stack(y)), axis=0)
+    floor = rcond * np.where(ok, scale, 1.0)
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        d = M[j][j]
+        for k in range(j):
+            d = d - L[j][k] * L[j][k]
+        ok &= d > floor
+        L[j][j] = np.sqrt(np.where(ok, d, 1.0))
+        for i in range(j + 1, n):
+            s = M[i][j]
+            for k in range(j):
+                s = s - L[i][k] * L[j][k]
+            L[i][j] = s / L[j][j]
+    z = [None] * n
+    for i in range(n):
+        s = y[i]
+        for k in range(i):
+            s = s - L[i][k] * z[k]
+        z[i] = s / L[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        s = z[i]
+        for k in range(i + 1, n):
+            s = s - L[k][i] * x[k]
+        x[i] = s / L[i][i]
+    x = np.where(ok, np.stack(x), 0.0)
+    return np.moveaxis(x, 0, -1).reshape(batch + (n,)), ok.reshape(batch)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Sum over the first axis of a * b, in a fixed sequential order (np.sum's pairwise
+    order depends on the memory layout, hence on the batch size)."""
+    s = a[0] * b[0]
+    for k in range(1, a.shape[0]):
+        s = s + a[k] * b[k]
+    return s

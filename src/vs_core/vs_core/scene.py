@@ -1,0 +1,70 @@
+"""The planar target, the goal pose and the depth estimates (paper section 6, SPEC.md).
+
+The world frame is the goal camera frame: at the goal ``T_wc = I``, and the target is a
+square of side ``target_size_m`` centred on the optical axis at ``goal_depth_m``, parallel
+to the image plane. Corner order (fixed, correspondences known): (-,-), (+,-), (+,+), (-,+)
+in (x, y), i.e. top-left, top-right, bottom-right, bottom-left in the image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vs_core.camera import FOCAL_PX, project
+from vs_core.geometry import invert_pose, transform_points
+
+DEPTH_MODES = ("true", "goal", "initial")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Geometry of the experiment. Lengths in metres, focal length in pixels."""
+
+    focal_px: float = FOCAL_PX
+    target_size_m: float = 0.1
+    goal_depth_m: float = 1.4
+
+    def __post_init__(self) -> None:
+        for name in ("focal_px", "target_size_m", "goal_depth_m"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"Scene.{name} must be a positive finite number, got {value!r}")
+
+    @property
+    def target_points(self) -> np.ndarray:
+        """Target corners in the world (= goal camera) frame, (4, 3) [m]."""
+        h = self.target_size_m / 2.0
+        z = self.goal_depth_m
+        return np.array([[-h, -h, z], [h, -h, z], [h, h, z], [-h, h, z]])
+
+    @property
+    def goal_features(self) -> np.ndarray:
+        """f*: noise-free projections at the goal, (4, 2) [px]."""
+        return project(self.target_points, self.focal_px)
+
+    @property
+    def goal_depths(self) -> np.ndarray:
+        """z*: goal depth of every point, (4,) [m]."""
+        return self.target_points[:, 2].copy()
+
+
+def camera_points(T_wc: np.ndarray, X_w: np.ndarray) -> np.ndarray:
+    """World points X_w (..., N, 3) seen from cameras at T_wc (..., 4, 4) -> camera frame (..., N, 3)."""
+    return transform_points(invert_pose(T_wc), X_w)
+
+
+def depth_estimate(mode: str, z_true: np.ndarray, z_initial: np.ndarray, goal_depth_m: float) -> np.ndarray:
+    """Depths (..., N) [m] a controller uses, per SPEC.md "Noise and depth".
+
+    ``true``: current depth of each point; ``goal``: goal depth, constant; ``initial``:
+    each point's depth at iteration 0, held constant.
+    """
+    if mode == "true":
+        return z_true
+    if mode == "goal":
+        return np.full_like(z_true, goal_depth_m)
+    if mode == "initial":
+        return np.broadcast_to(z_initial, z_true.shape)
+    raise ValueError(f"depth mode must be one of {DEPTH_MODES}, got {mode!r}")

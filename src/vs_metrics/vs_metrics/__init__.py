@@ -1,0 +1,1 @@
+"""ROS 2 metrics node recording per-episode results."""

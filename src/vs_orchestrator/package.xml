@@ -1,0 +1,21 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>vs_orchestrator</name>
+  <version>0.1.0</version>
+  <description>Command-line orchestrator: runs episode sweeps and bag tools over the workbench nodes.</description>
+  <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <depend>vs_core</depend>
+  <exec_depend>vs_interfaces</exec_depend>
+  <exec_depend>vs_sim</exec_depend>
+  <exec_depend>vs_controllers</exec_depend>
+  <exec_depend>vs_metrics</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""Orchestrator CLI running sweeps of episodes over the workbench nodes."""

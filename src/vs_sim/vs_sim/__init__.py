@@ -1,0 +1,1 @@
+"""ROS 2 simulation nodes: camera/scene simulator and clock."""

@@ -1,0 +1,134 @@
+"""Classic IBVS through the batch engine: convergence, the optical-axis retreat, batching."""
+
+import numpy as np
+import pytest
+
+from vs_core import control, engine, gains, tasks
+from vs_core.geometry import axis_rotation, make_pose
+from vs_core.halt import Halt
+from vs_core.linalg import lstsq
+from vs_core.noise import episode_seed
+from vs_core.scene import Scene
+
+SCENE = Scene()
+GOAL = engine.scene_goal(SCENE)
+IBVS = control.IBVS(GOAL, gains.load_gains("ibvs"))
+
+
+def run_task(task, values, noise=0.0, depth="true", seeds=0, law=IBVS, **kw):
+    starts = tasks.start_pose(task, np.asarray(values, dtype=float))
+    return engine.run(law, starts, seeds, noise, depth, SCENE, **kw)
+
+
+def small_displacements():
+    poses = []
+    for axis, t in zip("xyz", np.eye(3) * 0.05):
+        poses.append(make_pose(np.eye(3), t))
+        poses.append(make_pose(np.eye(3), -t))
+    for axis in "xyz":
+        for sign in (1, -1):
+            poses.append(make_pose(axis_rotation(axis, sign * np.radians(5)), np.zeros(3)))
+    return np.array(poses)
+
+
+def test_ibvs_reduces_its_own_error_to_first_order():
+    """The sign of the law: one small step lowers ||f - f*|| (a test that fails for +L^+)."""
+    starts = small_displacements()
+    out = engine.run(IBVS, starts, 0, 0.0, "true", SCENE, record=True).trajectory
+    err = np.linalg.norm(out.features_true - GOAL.features, axis=-1).mean(-1)
+    assert np.all(err[1] < err[0])
+
+
+def test_ibvs_converges_below_1px_on_small_displacements_in_every_dof():
+    r = engine.run(IBVS, small_displacements(), 0, 0.0, "true", SCENE)
+    assert np.all(r.halt == Halt.SUCCESS), [Halt(h).label for h in r.halt]
+    assert np.all(r.final_error_true_px < 1.0)
+
+
+def test_rotation_about_the_optical_axis_makes_ibvs_retreat_more_with_the_angle():
+    r = run_task("t1", [30, 90, 150, 170])
+    retreat = r.max_camera_excursion_m
+    assert np.all(np.diff(retreat) > 0), retreat
+    assert retreat[0] < 0.1 and retreat[-1] > 1.0
+    # The camera moves back along its optical axis, not sideways (pure retreat).
+    traj = run_task("t1", [90], record=True).trajectory
+    t = traj.poses[:, 0, :3, 3]
+    t = t[np.isfinite(t[:, 0])]
+    assert np.max(np.abs(t[:, :2])) < 1e-9 and np.min(t[:, 2]) < -0.1
+
+
+def test_ibvs_fails_at_180_degrees_with_true_depth():
+    r = run_task("t1", [180])
+    assert r.halt[0] != Halt.SUCCESS
+    assert r.final_error_true_px[0] > 10.0
+
+
+def test_law_failure_halts_with_its_own_reason_never_nan():
+    """All points at one pixel: L has rank 3, the law reports a singular Jacobian."""
+    goal = control.Goal(np.zeros((4, 2)) + [[0, 0], [1e-12, 0], [0, 1e-12], [0, 0]], np.ones(4))
+    law = control.IBVS(goal, np.ones(6))
+    out = law(np.zeros((1, 4, 2)), np.ones((1, 4)))
+    assert out.status[0] == control.LawStatus.SINGULAR_JACOBIAN
+    assert np.all(out.twist == 0)
+
+
+def test_lstsq_equals_the_pseudo_inverse_and_flags_rank_deficiency():
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(300, 8, 6))
+    b = rng.normal(size=(300, 8))
+    x, ok = lstsq(A, b)
+    np.testing.assert_allclose(x, np.einsum("bij,bj->bi", np.linalg.pinv(A), b), atol=1e-9)
+    assert ok.all()
+    A[5, :, 2] = A[5, :, 0]
+    A[6] = np.nan
+    x, ok = lstsq(A, b)
+    assert not ok[5] and not ok[6] and ok[[0, 4, 7]].all()
+    assert np.all(np.isfinite(x))
+
+
+def episode_batch(n_trials=4):
+    """A mixed batch: several tasks, noise levels and trials, as one engine call."""
+    specs = [(t, v, n, k) for t, v in (("t1", 90), ("t2", -0.5), ("t3", 30), ("t4", 40))
+             for n in (0.0, 0.5) for k in range(n_trials)]
+    starts = np.concatenate([tasks.start_pose(t, np.array([v])) for t, v, _, _ in specs])
+    seeds = np.array([episode_seed(7, "ibvs", t, v, n, "true", k) for t, v, n, k in specs], dtype=np.uint64)
+    noise = np.array([n for _, _, n, _ in specs])
+    return starts, seeds, noise
+
+
+@pytest.mark.parametrize("depth", ["true", "goal", "initial"])
+def test_batch_of_many_equals_batch_of_one_bit_for_bit(depth):
+    starts, seeds, noise = episode_batch()
+    many = engine.run(IBVS, starts, seeds, noise, depth, SCENE)
+    for i in range(len(seeds)):
+        one = engine.run(IBVS, starts[i:i + 1], seeds[i:i + 1], noise[i:i + 1], depth, SCENE)
+        for name in (*engine.METRICS, "halt"):
+            assert np.array_equal(getattr(one, name)[0], getattr(many, name)[i]), (i, name)
+
+
+def test_same_seed_same_result_different_seed_differs():
+    starts, seeds, noise = episode_batch()
+    a = engine.run(IBVS, starts, seeds, noise, "true", SCENE)
+    b = engine.run(IBVS, starts, seeds, noise, "true", SCENE)
+    c = engine.run(IBVS, starts, seeds + np.uint64(1), noise, "true", SCENE)
+    noisy = noise > 0
+    for name in engine.METRICS:
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    assert not np.array_equal(a.final_error_px[noisy], c.final_error_px[noisy])
+    np.testing.assert_array_equal(a.final_error_px[~noisy], c.final_error_px[~noisy])
+
+
+def test_depth_modes_differ_where_depth_changes():
+    """On t2 the depth changes along the way, so the three estimates give three trajectories."""
+    its = [run_task("t2", [-0.8], depth=d).iterations[0] for d in ("true", "goal", "initial")]
+    assert len(set(its)) > 1
+    assert all(run_task("t2", [-0.8], depth=d).halt[0] == Halt.SUCCESS for d in ("true", "goal", "initial"))
+
+
+def test_engine_rejects_bad_input():
+    with pytest.raises(ValueError, match="start_poses"):
+        engine.run(IBVS, np.eye(4), 0, 0.0, "true")
+    with pytest.raises(ValueError, match="depth mode"):
+        engine.run(IBVS, np.eye(4)[None], 0, 0.0, "exact")
+    with pytest.raises(ValueError, match="noise_px"):
+        engine.run(IBVS, np.eye(4)[None], 0, -1.0, "true")

@@ -1,0 +1,147 @@
+"""The vs-orchestrate command: episode, sweep and calibrate, and its errors."""
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+from vs_orchestrator import batch
+from vs_orchestrator.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = {
+    "methods": ["ibvs"],
+    "tasks": {"t1": [30, 90], "t2": {"start": -0.5, "stop": 0.5, "step": 1.0}},
+    "noise_px": [0.0, 0.4],
+    "depth_modes": [True, "goal"],
+    "trials": 2,
+}
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_episode_json_has_the_results_columns_without_trial(capsys):
+    code, out, _ = run_cli(capsys, "episode", "--method", "ibvs", "--task", "t1", "--value", "90",
+                           "--noise", "0", "--depth", "true", "--json")
+    assert code == 0
+    row = json.loads(out)
+    assert list(row) == [c for c in batch.COLUMNS if c != "trial"]
+    assert row["halt_reason"] == "success" and row["final_error_px"] < 1.0
+
+
+def test_episode_seed_and_trial_select_the_stream(capsys):
+    def final_error(*extra):
+        _, out, _ = run_cli(capsys, "episode", "--method", "ibvs", "--task", "t2", "--value", "-0.5",
+                            "--noise", "0.5", "--json", *extra)
+        return json.loads(out)["final_error_px"]
+
+    assert final_error("--seed", "3") == final_error("--seed", "3")
+    assert final_error("--seed", "3") != final_error("--seed", "4")
+    assert final_error("--seed", "3", "--trial", "1") != final_error("--seed", "3")
+
+
+def test_episode_readable_summary(capsys):
+    code, out, _ = run_cli(capsys, "episode", "--method", "ibvs", "--task", "t3", "--value", "20")
+    assert code == 0 and "halt: success" in out and "deg" in out
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--method", "ibvs", "--task", "t1", "--value", "300"], "outside its range [30, 210] deg"),
+    (["--method", "ibvs", "--task", "t2", "--value", "0.5", "--noise", "-1"], "--noise"),
+])
+def test_episode_bad_values_exit_2(capsys, argv, needle):
+    code, out, err = run_cli(capsys, "episode", *argv)
+    assert code == 2 and needle in err and out == ""
+
+
+@pytest.mark.parametrize("argv", [["--method", "magic"], ["--task", "t9"]])
+def test_episode_unknown_choice_exit_2_naming_allowed_values(capsys, argv):
+    base = {"--method": "ibvs", "--task": "t1", "--value": "30"}
+    base.update(dict(zip(argv[::2], argv[1::2])))
+    with pytest.raises(SystemExit) as exc:
+        main(["episode", *[x for kv in base.items() for x in kv]])
+    assert exc.value.code == 2
+    assert "choose from" in capsys.readouterr().err
+
+
+def write_config(tmp_path, cfg):
+    p = tmp_path / "cfg.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    return p
+
+
+def test_sweep_writes_results_config_and_versions(tmp_path, capsys):
+    out = tmp_path / "out"
+    code, stdout, _ = run_cli(capsys, "sweep", "--config", str(write_config(tmp_path, SMALL)), "--out", str(out))
+    assert code == 0
+    with (out / "results.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    # 2 depth modes x (2 + 2 values) x (1 noise-free + 2 noisy trials)
+    assert len(rows) == 2 * 4 * 3
+    assert list(rows[0]) == list(batch.COLUMNS)
+    assert {r["depth_mode"] for r in rows} == {"true", "goal"}
+    assert {float(r["value"]) for r in rows if r["task"] == "t2"} == {-0.5, 0.5}
+    assert yaml.safe_load((out / "config.yaml").read_text())["trials"] == 2
+    assert "numpy" in json.loads((out / "versions.json").read_text())
+    assert "success" in stdout
+    # A row reproduces through `episode` with its seed and trial.
+    r = next(r for r in rows if r["noise_px"] == "0.4" and r["trial"] == "1")
+    _, ep, _ = run_cli(capsys, "episode", "--method", r["method"], "--task", r["task"], "--value", r["value"],
+                       "--noise", r["noise_px"], "--depth", r["depth_mode"], "--seed", r["seed"],
+                       "--trial", r["trial"], "--json")
+    assert repr(json.loads(ep)["final_error_px"]) == r["final_error_px"]
+
+
+@pytest.mark.parametrize("change,needle", [
+    ({"methods": ["ibvs", "warp"]}, "methods[1]: 'warp' is not allowed; allowed: ibvs"),
+    ({"tasks": {"t1": [10]}}, "tasks.t1[0]: 10 is outside [30, 210]"),
+    ({"tasks": {"t7": [10]}}, "tasks: 't7' is not allowed"),
+    ({"depth_modes": ["exact"]}, "depth_modes[0]: 'exact' is not allowed; allowed: true, goal, initial"),
+    ({"trials": 0}, "trials: 0 is outside"),
+    ({"noise_px": "lots"}, "noise_px: expected a non-empty list"),
+    ({"colour": "red"}, "unknown field(s) colour"),
+])
+def test_sweep_bad_config_exit_2_and_no_results(tmp_path, capsys, change, needle):
+    out = tmp_path / "out"
+    code, _, err = run_cli(capsys, "sweep", "--config", str(write_config(tmp_path, {**SMALL, **change})),
+                           "--out", str(out))
+    assert code == 2 and needle in err, err
+    assert not (out / "results.csv").exists()
+
+
+def test_sweep_unreadable_or_malformed_config(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("methods: [ibvs\n")
+    code, _, err = run_cli(capsys, "sweep", "--config", str(bad), "--out", str(tmp_path / "o"))
+    assert code == 2 and "not valid YAML" in err
+    code, _, err = run_cli(capsys, "sweep", "--config", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o"))
+    assert code == 2 and "cannot read" in err
+
+
+def test_calibrate_check_detects_an_edited_gains_file(tmp_path, capsys):
+    from vs_core import gains
+
+    p = tmp_path / "gains.yaml"
+    shutil.copy(gains.default_gains_path(), p)
+    assert run_cli(capsys, "calibrate", "--methods", "ibvs", "--out", str(p), "--check")[0] == 0
+    p.write_text(p.read_text().replace("Tz: 0.", "Tz: 1."))
+    assert run_cli(capsys, "calibrate", "--methods", "ibvs", "--out", str(p), "--check")[0] == 1
+
+
+@pytest.mark.skipif(not (REPO / ".venv" / "bin" / "vs-orchestrate").exists(), reason="needs `make setup`")
+def test_installed_command_runs_an_episode():
+    exe = REPO / ".venv" / "bin" / "vs-orchestrate"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT", "_ROS_WHEELS", "PYTHONPATH"))}
+    res = subprocess.run([str(exe), "episode", "--method", "ibvs", "--task", "t1", "--value", "90", "--json"],
+                         capture_output=True, text=True, env=env, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["halt_reason"] == "success"
