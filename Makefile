@@ -9,7 +9,9 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 VENV := .venv
 PYTHON := $(VENV)/bin/python
 ENV := source scripts/ros-env.sh
-LOCK_STAMP := $(VENV)/requirements.lock.stamp
+# The stamp's name carries the lock's hash: it exists iff this lock content is installed, so a
+# touched but unchanged lock (checkout, clone) triggers neither pip nor a rebuild.
+LOCK_STAMP := $(VENV)/requirements-$(shell sha256sum requirements.lock | cut -c1-16).stamp
 BUILD_STAMP := install/colcon-build.stamp
 WRAPPERS := $(VENV)/bin/vs-orchestrate $(VENV)/bin/vs-bag
 # Files and directories (a directory's mtime catches added and removed files) under src/.
@@ -35,17 +37,16 @@ $(PYTHON):
 	@if command -v python3.11 >/dev/null; then py=python3.11; else py=python3; fi; \
 	echo "creating $(VENV) with $$py"; "$$py" -m venv $(VENV)
 
-# Reinstall only when the lock's content changed (a newer mtime alone just refreshes the stamp).
-$(LOCK_STAMP): requirements.lock | $(PYTHON)
-	@sum=$$(sha256sum requirements.lock | cut -d' ' -f1); \
-	if [ "$$(cat $@ 2>/dev/null)" != "$$sum" ]; then \
-	  echo "pip install -r requirements.lock"; \
-	  $(PYTHON) -m pip install -q --disable-pip-version-check -r requirements.lock; \
-	fi; \
-	echo "$$sum" > $@
+# The machine's pip config names a local index that lacks most packages: drop pip's line for each.
+$(LOCK_STAMP): | $(PYTHON)
+	$(PYTHON) -m pip install -q --disable-pip-version-check -r requirements.lock 2>&1 \
+	  | { grep -v "^WARNING: Location 'file:.*' is ignored" || true; }
+	rm -f $(VENV)/requirements-*.stamp
+	touch $@
 
+# PYTHONDONTWRITEBYTECODE (set on this machine) only makes setuptools warn on every package.
 $(BUILD_STAMP): $(LOCK_STAMP) colcon.meta $(SRC)
-	VS_ENV_NO_INSTALL=1 $(ENV) && colcon build --metas colcon.meta --base-paths src
+	VS_ENV_NO_INSTALL=1 $(ENV) && env -u PYTHONDONTWRITEBYTECODE colcon build --metas colcon.meta --base-paths src
 	touch $@
 
 define wrapper
