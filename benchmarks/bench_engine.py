@@ -1,4 +1,4 @@
-"""IBVS episode-steps per second of the batch engine on one core, next to a per-episode loop.
+"""Episode-steps per second of the batch engine on one core, per method, next to a per-episode loop.
 
 Every episode runs exactly ``STEPS`` control steps (success and steady thresholds set out of
 reach), noise 0.5 px, true depth, t1/t2/t3/t4 starts mixed. Run: `make bench` or
@@ -19,7 +19,7 @@ import numpy as np
 
 from vs_core import engine, gains, tasks
 from vs_core.camera import interaction_matrix, project
-from vs_core.control import IBVS
+from vs_core.control import LAWS, make_law
 from vs_core.geometry import se3_exp
 from vs_core.halt import HaltCriteria
 from vs_core.noise import episode_seed, standard_normal
@@ -30,11 +30,11 @@ CRITERIA = HaltCriteria(success_px=1e-9, steady_px=1e-12, max_iterations=STEPS)
 SCENE = Scene()
 
 
-def workload(batch: int):
+def workload(batch: int, method: str = "ibvs"):
     specs = [("t1", 90.0), ("t2", -0.5), ("t3", 30.0), ("t4", 40.0)]
     task_of = [specs[i % 4] for i in range(batch)]
     starts = np.concatenate([tasks.start_pose(t, np.array([v])) for t, v in task_of])
-    seeds = np.array([episode_seed(0, "ibvs", t, v, 0.5, "true", i) for i, (t, v) in enumerate(task_of)], dtype=np.uint64)
+    seeds = np.array([episode_seed(0, method, t, v, 0.5, "true", i) for i, (t, v) in enumerate(task_of)], dtype=np.uint64)
     return starts, seeds, np.full(batch, 0.5)
 
 
@@ -65,22 +65,24 @@ def measure(fn, repeats: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="smaller batches, one repeat")
+    ap.add_argument("--methods", nargs="*", default=list(LAWS), choices=list(LAWS))
     args = ap.parse_args()
     g = gains.load_gains("ibvs")
-    law = IBVS(engine.scene_goal(SCENE), g)
     sizes = (1, 64, 1024) if args.quick else (1, 64, 1024, 8192)
-    print(f"IBVS, {STEPS} steps per episode, one thread (OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']})")
+    print(f"{STEPS} steps per episode, one thread (OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']})")
     loop_starts, loop_seeds, loop_noise = workload(16)
     loop_s = measure(lambda: per_episode_loop(loop_starts, loop_seeds, loop_noise, g), 1 if args.quick else 3)
     loop_rate = 16 * STEPS / loop_s
-    print(f"{'engine':<22} {'batch':>6} {'episode-steps/s':>16} {'vs loop':>8}")
-    print(f"{'per-episode loop':<22} {1:>6} {loop_rate:>16,.0f} {1.0:>7.1f}x")
-    for B in sizes:
-        starts, seeds, noise = workload(B)
-        repeats = 1 if args.quick else max(1, min(5, 8192 // B))
-        dt = measure(lambda: engine.run(law, starts, seeds, noise, "true", SCENE, CRITERIA), repeats)
-        rate = B * STEPS / dt
-        print(f"{'batch engine':<22} {B:>6} {rate:>16,.0f} {rate / loop_rate:>7.1f}x")
+    print(f"{'engine':<22} {'method':<6} {'batch':>6} {'episode-steps/s':>16} {'vs loop':>8}")
+    print(f"{'per-episode loop':<22} {'ibvs':<6} {1:>6} {loop_rate:>16,.0f} {1.0:>7.1f}x")
+    for method in args.methods:
+        law = make_law(method, engine.scene_goal(SCENE), gains.load_gains(method))
+        for B in sizes if method == "ibvs" else sizes[-1:]:
+            starts, seeds, noise = workload(B, method)
+            repeats = 1 if args.quick else max(1, min(3, 8192 // B))
+            dt = measure(lambda: engine.run(law, starts, seeds, noise, "true", SCENE, CRITERIA), repeats)
+            rate = B * STEPS / dt
+            print(f"{'batch engine':<22} {method:<6} {B:>6} {rate:>16,.0f} {rate / loop_rate:>7.1f}x")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from vs_core import homography
 from vs_core.camera import FOCAL_PX, interaction_matrix
+from vs_core.geometry import so3_log
 from vs_core.linalg import lstsq
 
 INTERACTIONS = ("current", "goal", "mean")
@@ -209,9 +211,8 @@ class PCSH(Law):
         r_z = np.stack(np.broadcast_arrays(tz, wz), -1)
         e = point_error(f, f_star)
         coupling = np.sum(L_z * r_z[..., None, :], axis=-1)
-        x_e, ok_e = lstsq(L_xy, e)
-        x_c, _ = lstsq(L_xy, coupling)
-        r_xy = -self.gains[..., PCSH_XY] * x_e - x_c
+        x, ok_e = lstsq(L_xy, np.stack(np.broadcast_arrays(e, coupling), -2))
+        r_xy = -self.gains[..., PCSH_XY] * x[..., 0, :] - x[..., 1, :]
         ok = ok_e & sigma_ok
         twist = np.zeros(np.broadcast_shapes(r_xy.shape[:-1], r_z.shape[:-1]) + (6,))
         twist[..., PCSH_XY] = r_xy
@@ -220,3 +221,124 @@ class PCSH(Law):
 
 
 LAWS[PCSH.name] = PCSH
+
+
+@dataclass(frozen=True)
+class PlaneMotion:
+    """The selected homography solution of one step (paper eq. 5, frames of vs_core.homography).
+
+    R (..., 3, 3) goal -> current frame; t_over_d (..., 3) the goal camera centre in the current
+    frame over d*; rho (..., N) z / z* of every point; status (...) LawStatus; state the
+    HomographyState for the next step.
+    """
+
+    R: np.ndarray
+    t_over_d: np.ndarray
+    rho: np.ndarray
+    status: np.ndarray
+    state: homography.HomographyState
+
+
+def plane_motion(goal: Goal, f: np.ndarray, state: homography.HomographyState) -> PlaneMotion:
+    """Homography from current to goal features by normalised DLT, its decomposition, and the
+    solution chosen by visibility and continuity with ``state`` (SPEC.md "Controllers")."""
+    H, ok_h = homography.estimate_homography(f, goal.features, goal.focal_px)
+    m_star = homography.normalised_points(goal.features, goal.focal_px)
+    dec = homography.decompose_homography(H)
+    R, t_over_d, _, ok_d, new_state = homography.select_solution(dec, np.broadcast_to(m_star, f.shape[:-1] + (3,)), state)
+    rho = homography.depth_ratio(H, m_star)
+    ok_d &= ok_h & np.all(rho > 0, axis=-1)
+    status = np.where(ok_h, np.where(ok_d, LawStatus.OK, LawStatus.NO_VALID_DECOMPOSITION), LawStatus.HOMOGRAPHY_FAILED)
+    return PlaneMotion(R, t_over_d, np.where(ok_d[..., None], rho, 1.0), status.astype(np.int8), new_state)
+
+
+@dataclass(frozen=True)
+class HomographyLaw(Law):
+    """A law that carries the previous homography solution from step to step."""
+
+    def initial_state(self, batch_shape: tuple[int, ...]) -> homography.HomographyState:
+        return homography.HomographyState.initial(batch_shape)
+
+
+@dataclass(frozen=True)
+class VS25D(HomographyLaw):
+    """2.5D visual servoing (Malis, Chaumette, Boudet; paper eqs. 5-7).
+
+    Features of one reference point: e_v = (x - x*, y - y*, log rho) in normalised coordinates,
+    rho = z / z* from the homography, and theta*u of the camera's rotation from its goal. The
+    rotation is servoed on its own, ``w = -Gamma_w theta u``; the translation cancels the image
+    motion of that rotation, ``v = L_v^-1 (-Gamma_v e_v - L_vw w)``, with L_v at the depth
+    estimate z_ref of the reference point (the paper's d* rho).
+    """
+
+    reference_point: int = 0
+    name: ClassVar[str] = "2.5d"
+
+    def __call__(self, f: np.ndarray, z: np.ndarray, state: homography.HomographyState) -> LawOutput:
+        f = np.asarray(f, dtype=float)
+        motion = plane_motion(self.goal, f, state)
+        r = self.reference_point
+        lam = self.goal.focal_px
+        theta_u = so3_log(np.swapaxes(motion.R, -1, -2))
+        w = -self.gains[..., 3:] * theta_u
+
+        def blocks(x, y, inv_z):
+            # d/dt (x, y, log z) = L_v v + L_vw w for a point at normalised (x, y), depth 1/inv_z.
+            Lvw = np.stack([
+                np.stack([x * y, -(1 + x**2), y], -1),
+                np.stack([1 + y**2, -x * y, -x], -1),
+                np.stack([-y, x, np.zeros_like(x)], -1),
+            ], -2)
+            return inv_z, x * inv_z, y * inv_z, Lvw
+
+        x, y = f[..., r, 0] / lam, f[..., r, 1] / lam
+        cur = blocks(x, y, 1.0 / z[..., r])
+        if self.interaction == "current":
+            a, b, c, Lvw = cur
+        else:
+            goal = blocks(self.goal.features[..., r, 0] / lam, self.goal.features[..., r, 1] / lam,
+                          1.0 / self.goal.depths[..., r])
+            a, b, c, Lvw = goal if self.interaction == "goal" else [0.5 * (p + q) for p, q in zip(cur, goal)]
+        # L_v = [[-a, 0, b], [0, -a, c], [0, 0, -a]], inverted in closed form.
+        e_v = np.stack([x - self.goal.features[..., r, 0] / lam, y - self.goal.features[..., r, 1] / lam,
+                        np.log(motion.rho[..., r])], -1)
+        rhs = -self.gains[..., :3] * e_v - np.sum(Lvw * w[..., None, :], axis=-1)
+        v = np.stack([-rhs[..., 0] / a - b * rhs[..., 2] / a**2, -rhs[..., 1] / a - c * rhs[..., 2] / a**2,
+                      -rhs[..., 2] / a], -1)
+        return _partitioned_output(v, w, motion.status, motion.state)
+
+
+@dataclass(frozen=True)
+class KD(HomographyLaw):
+    """Deguchi's partitioned law (paper eqs. 8-9).
+
+    Translation from the decomposition, ``v = Gamma_v d_hat t/d*`` with d_hat the mean of the
+    depth estimates; rotation by IBVS on the rotational columns after removing the image motion
+    of that translation, ``w = -Gamma_w L_w^+ e - L_w^+ L_v v``.
+    """
+
+    name: ClassVar[str] = "kd"
+
+    def __call__(self, f: np.ndarray, z: np.ndarray, state: homography.HomographyState) -> LawOutput:
+        f = np.asarray(f, dtype=float)
+        motion = plane_motion(self.goal, f, state)
+        d_hat = np.mean(z, axis=-1)
+        v = self.gains[..., :3] * d_hat[..., None] * motion.t_over_d
+        L = interaction(self.goal, f, z, self.interaction)
+        L_v, L_w = L[..., :3], L[..., 3:]
+        e, coupling = np.broadcast_arrays(point_error(f, self.goal.features), np.sum(L_v * v[..., None, :], axis=-1))
+        x, ok = lstsq(L_w, np.stack([e, coupling], -2))
+        w = -self.gains[..., 3:] * x[..., 0, :] - x[..., 1, :]
+        status = np.where((motion.status == LawStatus.OK) & ~ok, LawStatus.SINGULAR_JACOBIAN, motion.status)
+        return _partitioned_output(v, w, status.astype(np.int8), motion.state)
+
+
+def _partitioned_output(v: np.ndarray, w: np.ndarray, status: np.ndarray, state) -> LawOutput:
+    twist = np.concatenate(np.broadcast_arrays(v, w), axis=-1)
+    ok = (status == LawStatus.OK) & np.all(np.isfinite(twist), axis=-1)
+    status = np.where((status == LawStatus.OK) & ~ok, LawStatus.SINGULAR_JACOBIAN, status).astype(np.int8)
+    return LawOutput(np.where(ok[..., None], twist, 0.0), status, state)
+
+
+LAWS[VS25D.name] = VS25D
+LAWS[KD.name] = KD

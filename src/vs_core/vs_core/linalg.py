@@ -16,9 +16,10 @@ RCOND = 1e-10
 def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = RCOND) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares solutions x (..., n) of A x = b for A (..., m, n), b (..., m), m >= n.
 
-    Cholesky factorisation of the normal equations, i.e. ``x = A^+ b`` for A of full column
-    rank. Returns ``(x, ok)``; where ``ok`` (...) is False, A is rank deficient (relative
-    pivot below ``rcond``) or not finite, and x is 0 there, never NaN.
+    b may also hold k right-hand sides as (..., k, m), giving x (..., k, n) from one
+    factorisation. Cholesky factorisation of the normal equations, i.e. ``x = A^+ b`` for A of
+    full column rank. Returns ``(x, ok)``; where ``ok`` (...) is False, A is rank deficient
+    (relative pivot below ``rcond``) or not finite, and x is 0 there, never NaN.
     """
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
@@ -26,18 +27,21 @@ def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = RCOND) -> tuple[np.ndarra
         raise ValueError(f"A must have shape (..., m, n) with m >= n, got {A.shape}")
     if b.shape[-1:] != A.shape[-2:-1]:
         raise ValueError(f"b must have shape (..., {A.shape[-2]}) to match A {A.shape}, got {b.shape}")
-    batch = np.broadcast_shapes(A.shape[:-2], b.shape[:-1])
     m, n = A.shape[-2:]
+    multi = b.ndim == A.ndim
+    n_rhs = b.shape[-2] if multi else 1
+    batch = np.broadcast_shapes(A.shape[:-2], b.shape[:-2] if multi else b.shape[:-1])
     # Batch-last copies: every product below is a contiguous vector operation over episodes.
     At = np.moveaxis(np.broadcast_to(A, batch + (m, n)).reshape(-1, m, n), 0, -1).copy()
-    bt = np.moveaxis(np.broadcast_to(b, batch + (m,)).reshape(-1, m), 0, -1).copy()
+    bt = np.moveaxis(np.broadcast_to(b if multi else b[..., None, :], batch + (n_rhs, m)).reshape(-1, n_rhs, m), 0, -1).copy()  # (k, m, B)
+    bt = np.swapaxes(bt, 0, 1)  # (m, k, B)
     M = [[None] * n for _ in range(n)]
     for i in range(n):
         for j in range(i + 1):
             M[i][j] = _dot(At[:, i], At[:, j])
     y = [_dot(At[:, i], bt) for i in range(n)]
     scale = np.max(np.stack([M[i][i] for i in range(n)]), axis=0)
-    ok = np.isfinite(scale) & (scale > 0) & np.all(np.isfinite(np.stack(y)), axis=0)
+    ok = np.isfinite(scale) & (scale > 0) & np.all(np.isfinite(np.stack(y)), axis=(0, 1))
     floor = rcond * np.where(ok, scale, 1.0)
     L = [[None] * n for _ in range(n)]
     for j in range(n):
@@ -63,8 +67,9 @@ def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = RCOND) -> tuple[np.ndarra
         for k in range(i + 1, n):
             s = s - L[k][i] * x[k]
         x[i] = s / L[i][i]
-    x = np.where(ok, np.stack(x), 0.0)
-    return np.moveaxis(x, 0, -1).reshape(batch + (n,)), ok.reshape(batch)
+    x = np.where(ok, np.stack(x), 0.0)  # (n, k, B)
+    x = np.moveaxis(x, (0, 1), (-1, -2)).reshape(batch + (n_rhs, n))
+    return (x if multi else x[..., 0, :]), ok.reshape(batch)
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
