@@ -77,7 +77,7 @@ def main() -> None:
     print(f"{'per-episode loop':<22} {'ibvs':<6} {1:>6} {loop_rate:>16,.0f} {1.0:>7.1f}x")
     for method in args.methods:
         law = make_law(method, engine.scene_goal(SCENE), gains.load_gains(method))
-        for B in sizes if method == "ibvs" else sizes[-1:]:
+        for B in sizes if method == "ibvs" else (1, sizes[-1]):
             starts, seeds, noise = workload(B, method)
             repeats = 1 if args.quick else max(1, min(3, 8192 // B))
             dt = measure(lambda: engine.run(law, starts, seeds, noise, "true", SCENE, CRITERIA), repeats)

@@ -18,7 +18,7 @@ from vs_core.control import Goal, LawStatus
 from vs_core.geometry import se3_exp
 from vs_core.halt import Halt, HaltCriteria, Tracker, law_failure_halt, observe
 from vs_core.noise import standard_normal
-from vs_core.scene import Scene, camera_points, depth_estimate
+from vs_core.scene import DEPTH_MODES, Scene, camera_points, depth_estimate
 
 METRICS = (
     "iterations",
@@ -102,7 +102,8 @@ def run(
     noise_px = np.broadcast_to(np.asarray(noise_px, dtype=float), (B,))
     if np.any(~np.isfinite(noise_px) | (noise_px < 0)):
         raise ValueError("noise_px must be finite and non-negative")
-    depth_estimate(depth_mode, np.ones(1), np.ones(1), scene.goal_depth_m)
+    if depth_mode not in DEPTH_MODES:
+        raise ValueError(f"depth mode must be one of {DEPTH_MODES}, got {depth_mode!r}")
 
     X_w = scene.target_points
     f_star = scene.goal_features
