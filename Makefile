@@ -1,4 +1,4 @@
-# `make run` runs the quick sweep, `make test` the whole test suite; both set the workspace up first.
+# `make run` runs the quick sweep and its report, `make test` the whole test suite; both set the workspace up first.
 # The set-up steps run only when their inputs changed, so a no-change set-up is a no-op.
 SHELL := /bin/bash
 .SHELLFLAGS := -euo pipefail -c
@@ -17,13 +17,15 @@ WRAPPERS := $(VENV)/bin/vs-orchestrate $(VENV)/bin/vs-bag
 # Files and directories (a directory's mtime catches added and removed files) under src/.
 SRC := $(shell find src \( -name __pycache__ -o -name '*.egg-info' -o -name .pytest_cache \) -prune -o -print)
 PYTEST_ARGS ?=
+# Extra `vs-orchestrate sweep` flags for `make run`, e.g. RUN_ARGS=--restart after changing configs/quick.yaml.
+RUN_ARGS ?=
 
 .PHONY: setup run test bench lock clean distclean
 
 setup: $(BUILD_STAMP) $(WRAPPERS)
 
 run: setup
-	$(VENV)/bin/vs-orchestrate sweep --config configs/quick.yaml --out results/quick
+	$(VENV)/bin/vs-orchestrate sweep --config configs/quick.yaml --out results/quick $(RUN_ARGS)
 
 test: setup
 	$(ENV) && python -m pytest -q tests $(PYTEST_ARGS)

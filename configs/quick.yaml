@@ -1,13 +1,19 @@
-# The main job's default sweep: a small grid on every axis of the paper's.
+# The main job's default sweep (`make run`): the paper's axes (four methods, four tasks, three depth
+# modes, noise) on fewer values, chosen around the angles section 7 names, and 10 trials per noisy cell.
 name: quick
 base_seed: 0
-methods: [ibvs]
+methods: [ibvs, 2.5d, kd, pcsh]
 tasks:
-  t1: [30, 90, 150, 170, 180]
-  t2: [-1.0, -0.5, 0.5, 1.0]
-  t3: [10, 30, 50]
-  t4: [20, 40, 60, 80]
+  t1: [30, 90, 150, 160, 170, 180, 190]
+  t2: [-1.0, -0.5, -0.2, 0.2, 0.5, 1.0]
+  t3: [10, 20, 30, 35, 40, 50, 60, 65, 70, 75, 80]
+  t4: [10, 20, 30, 35, 40, 45, 50, 60, 75, 80]
 noise_px: [0.0, 0.4, 0.8]
 depth_modes: ["true", goal, initial]
 trials: 10
 max_iterations: 300
+ablations:
+  interaction_goal: {interaction: goal}
+  interaction_mean: {interaction: mean}
+  target_0.3m: {scene: {target_size_m: 0.3}}
+  uniform_gains: {gains: uniform}

@@ -81,7 +81,8 @@ def write_config(tmp_path, cfg):
 
 def test_sweep_writes_results_config_and_versions(tmp_path, capsys):
     out = tmp_path / "out"
-    code, stdout, _ = run_cli(capsys, "sweep", "--config", str(write_config(tmp_path, SMALL)), "--out", str(out))
+    code, stdout, _ = run_cli(capsys, "sweep", "--config", str(write_config(tmp_path, SMALL)), "--out", str(out),
+                              "--no-report")
     assert code == 0
     with (out / "results.csv").open() as fh:
         rows = list(csv.DictReader(fh))

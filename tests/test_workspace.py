@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PYTHON_PACKAGES = ['vs_core', 'vs_sim', 'vs_controllers', 'vs_metrics', 'vs_orchestrator']
+PYTHON_PACKAGES = ['vs_core', 'vs_sim', 'vs_controllers', 'vs_metrics', 'vs_orchestrator', 'vs_perception']
 PACKAGES = ['vs_interfaces', *PYTHON_PACKAGES]
 WRAPPERS = {'vs-orchestrate': 'vs_orchestrator.cli', 'vs-bag': 'vs_orchestrator.bag_cli'}
 # Top-level module prefixes of ROS code, besides every package in the ament index.
@@ -145,11 +145,11 @@ def test_episode_result_fields_and_roundtrip():
         'final_error_true_px': 'double', 'max_feature_excursion_px': 'double',
         'max_camera_excursion_m': 'double', 'max_camera_rotation_deg': 'double', 'halt_reason': 'string'}
     assert EpisodeResult.get_fields_and_field_types() == expected
-    msg = EpisodeResult(episode=7, method='pcsh', task='rotation_z', value=90.0, noise_px=0.5,
+    msg = EpisodeResult(episode=7, method='pcsh', task='t1', value=90.0, noise_px=0.5,
                         depth_mode='true', trial=2, seed=2**63 + 5, iterations=150, final_error_px=0.3,
                         final_error_true_px=0.1, max_feature_excursion_px=310.0,
                         max_camera_excursion_m=0.42, max_camera_rotation_deg=91.5,
-                        halt_reason='converged')
+                        halt_reason='success')
     assert _roundtrip(msg) == msg
 
 
@@ -169,9 +169,14 @@ def test_controller_status_codes_and_roundtrip():
 def test_start_episode_service_roundtrip():
     from vs_interfaces.srv import StartEpisode
     assert StartEpisode.Request.get_fields_and_field_types() == {
-        'episode': 'uint32', 'task': 'string', 'value': 'double', 'noise_px': 'double', 'seed': 'uint64'}
+        'episode': 'uint32', 'method': 'string', 'task': 'string', 'value': 'double', 'noise_px': 'double',
+        'depth_mode': 'string', 'trial': 'uint32', 'base_seed': 'uint64', 'seed': 'uint64',
+        'max_iterations': 'uint32', 'success_px': 'double', 'steady_iterations': 'uint32', 'steady_px': 'double',
+        'retreat_m': 'double', 'fov_px': 'double'}
     assert StartEpisode.Response.get_fields_and_field_types() == {'accepted': 'boolean', 'message': 'string'}
-    request = StartEpisode.Request(episode=4, task='translation_x', value=0.2, noise_px=1.0, seed=99)
+    request = StartEpisode.Request(episode=4, method='pcsh', task='t2', value=0.2, noise_px=1.0,
+                                   depth_mode='goal', trial=3, base_seed=7, seed=2**64 - 1, max_iterations=300,
+                                   success_px=0.5, steady_iterations=4, steady_px=0.05, retreat_m=8.0, fov_px=2500.0)
     assert _roundtrip(request) == request
     response = StartEpisode.Response(accepted=False, message='unknown task')
     assert _roundtrip(response) == response

@@ -10,6 +10,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
     ],
+    package_data={package_name: ['parameters.yaml']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='VS Workbench Maintainers',
@@ -17,5 +18,10 @@ setup(
     description='Visual-servo controller nodes (thin ROS adapters over vs_core control laws); never depends on vs_sim.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': [
+        'ibvs_node = vs_controllers.controller_node:main_ibvs',
+        'vs25d_node = vs_controllers.controller_node:main_vs25d',
+        'kd_node = vs_controllers.controller_node:main_kd',
+        'pcsh_node = vs_controllers.controller_node:main_pcsh',
+    ]},
 )

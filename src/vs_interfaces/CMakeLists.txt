@@ -9,6 +9,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FeaturePoints.msg"
   "msg/EpisodeResult.msg"
   "msg/ControllerStatus.msg"
+  "msg/EpisodeInfo.msg"
+  "msg/EpisodeProgress.msg"
+  "msg/DetectorStatus.msg"
   "srv/StartEpisode.srv"
   DEPENDENCIES std_msgs
 )

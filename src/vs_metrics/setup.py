@@ -10,6 +10,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
     ],
+    package_data={package_name: ['parameters.yaml']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='VS Workbench Maintainers',
@@ -17,5 +18,5 @@ setup(
     description='Episode metrics recorder node and result aggregation.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': ['metrics_node = vs_metrics.metrics_node:main']},
 )

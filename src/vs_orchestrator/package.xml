@@ -9,9 +9,11 @@
 
   <depend>vs_core</depend>
   <exec_depend>vs_interfaces</exec_depend>
+  <exec_depend>vs_graph</exec_depend>
   <exec_depend>vs_sim</exec_depend>
   <exec_depend>vs_controllers</exec_depend>
   <exec_depend>vs_metrics</exec_depend>
+  <exec_depend>vs_perception</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

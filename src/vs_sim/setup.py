@@ -10,6 +10,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
     ],
+    package_data={package_name: ['*.yaml']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='VS Workbench Maintainers',
@@ -17,5 +18,8 @@ setup(
     description='Simulated camera and scene nodes publishing feature points and the simulation clock.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': [
+        'camera_node = vs_sim.camera_node:main',
+        'sim_node = vs_sim.sim_node:main',
+    ]},
 )

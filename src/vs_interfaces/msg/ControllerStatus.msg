@@ -1,34 +1,43 @@
-# State of a controller node, published on ~/status after every control step.
+# State of a controller node, published on ~/status after every control step (stamp = the features'
+# stamp) and whenever its waiting state changes (reliable, transient local: a late joiner sees the
+# latest). Modelled on moveit_servo's StatusCode.
 
 # Status codes: 0-9 running or finished normally, 10-19 waiting for input, 20-29 bad input,
-# 30-39 internal failure. Every code but OK comes with a zero twist.
+# 30-39 internal failure. Every code but OK comes with a zero twist (WAITING_* only when features arrive).
 # A twist was computed and published.
 uint8 OK = 0
-# The error is below the tolerance: the episode succeeded and motion has stopped.
+# The measured error is below the controller's success_px: the episode succeeded and motion has stopped
+# (zero twist for every further message of the episode).
 uint8 HALTED_SUCCESS = 1
 # No desired features (goal) received yet.
 uint8 WAITING_FOR_GOAL = 10
 # No camera intrinsics received yet.
 uint8 WAITING_FOR_CAMERA_INFO = 11
+# Goal and intrinsics received: ready, no feature message yet (or none since the last timeout).
+uint8 WAITING_FOR_FEATURES = 12
 # The newest feature message is older than the command timeout.
 uint8 STALE_INPUT = 20
-# Input rejected: mismatched array lengths, non-finite values, wrong point count.
+# Input rejected: point count different from the goal's, mismatched array lengths, NaN or inf,
+# missing depth where the depth mode needs it, points at or behind the camera (depth <= 0).
 uint8 MALFORMED_INPUT = 21
-# The control law failed, e.g. a singular interaction matrix.
+# The control law failed (law_status says how), or it produced a non-finite twist.
 uint8 LAW_FAILURE = 30
 
-# frame_id: camera optical frame of the commanded twist; stamp: time of the control step.
+# frame_id: camera optical frame of the commanded twist; stamp: stamp of the features it answers
+# (the node's clock time for timeout and waiting messages).
 std_msgs/Header header
 
 # One of the constants above.
 uint8 code
-# Control method name, e.g. "ibvs", "pcsh" [-].
+# vs_core.control.LawStatus of the step: 0 OK, 1 singular Jacobian, 2 homography failed,
+# 3 no valid decomposition; 0 when the law did not run [-].
+uint8 law_status
+# Control method name: "ibvs", "2.5d", "kd" or "pcsh" [-].
 string method
-# Episode counter, from 0.
+# Episode and measurement index of the features this status answers (FeaturePoints.episode, .iteration).
 uint32 episode
-# Control iteration within the episode, from 0.
 uint32 iteration
-# Current image-feature error of the measured features (metric defined in vs_core) [px];
+# Mean over points of the measured pixel error ||f_i - f_i*|| (vs_core.halt.mean_point_error) [px];
 # NaN when not computed.
 float64 error_px
 # Human-readable detail, empty when code is OK.

@@ -19,6 +19,41 @@ COLUMNS = (
 )
 
 
+def run_group(
+    episodes: list[Episode],
+    base_seed: int,
+    scene: Scene = Scene(),
+    criteria: HaltCriteria = HaltCriteria(),
+    interaction: str = "current",
+    gains_path=None,
+    record: bool = False,
+) -> engine.Results:
+    """``engine.run`` on ``episodes``, which share one method and one depth mode (results in their
+    order; ``record`` keeps the trajectories)."""
+    method, depth_mode = episodes[0].method, episodes[0].depth_mode
+    if any((ep.method, ep.depth_mode) != (method, depth_mode) for ep in episodes):
+        raise ValueError("run_group: the episodes of one batch must share a method and a depth mode")
+    law = control.make_law(method, engine.scene_goal(scene), gains.load_gains(method, gains_path), interaction)
+    starts = np.empty((len(episodes), 4, 4))
+    for task in {ep.task for ep in episodes}:
+        sel = [j for j, ep in enumerate(episodes) if ep.task == task]
+        starts[sel] = tasks.start_pose(task, np.array([episodes[j].value for j in sel]), scene)
+    seeds = np.array(
+        [episode_seed(base_seed, ep.method, ep.task, ep.value, ep.noise_px, ep.depth_mode, ep.trial) for ep in episodes],
+        dtype=np.uint64,
+    )
+    noise = np.array([ep.noise_px for ep in episodes])
+    return engine.run(law, starts, seeds, noise, depth_mode, scene, criteria, record=record)
+
+
+def row(ep: Episode, base_seed: int, results: engine.Results, j: int) -> dict:
+    """The result row (``COLUMNS``) of episode ``ep``, number ``j`` of ``results``."""
+    return {
+        "method": ep.method, "task": ep.task, "value": ep.value, "noise_px": ep.noise_px,
+        "depth_mode": ep.depth_mode, "trial": ep.trial, "seed": base_seed, **results.row(j),
+    }
+
+
 def run_episodes(
     episodes: list[Episode],
     base_seed: int,
@@ -33,24 +68,9 @@ def run_episodes(
     for i, ep in enumerate(episodes):
         groups[(ep.method, ep.depth_mode)].append(i)
     rows: list[dict | None] = [None] * len(episodes)
-    goal = engine.scene_goal(scene)
-    for (method, depth_mode), members in groups.items():
-        law = control.make_law(method, goal, gains.load_gains(method, gains_path), interaction)
+    for members in groups.values():
         eps = [episodes[i] for i in members]
-        starts = np.empty((len(eps), 4, 4))
-        for task in {ep.task for ep in eps}:
-            sel = [j for j, ep in enumerate(eps) if ep.task == task]
-            starts[sel] = tasks.start_pose(task, np.array([eps[j].value for j in sel]), scene)
-        seeds = np.array(
-            [episode_seed(base_seed, ep.method, ep.task, ep.value, ep.noise_px, ep.depth_mode, ep.trial) for ep in eps],
-            dtype=np.uint64,
-        )
-        noise = np.array([ep.noise_px for ep in eps])
-        results = engine.run(law, starts, seeds, noise, depth_mode, scene, criteria)
+        results = run_group(eps, base_seed, scene, criteria, interaction, gains_path)
         for j, i in enumerate(members):
-            ep = eps[j]
-            rows[i] = {
-                "method": ep.method, "task": ep.task, "value": ep.value, "noise_px": ep.noise_px,
-                "depth_mode": ep.depth_mode, "trial": ep.trial, "seed": base_seed, **results.row(j),
-            }
+            rows[i] = row(eps[j], base_seed, results, j)
     return rows

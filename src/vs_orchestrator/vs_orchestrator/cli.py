@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
+import shutil
 import sys
 from pathlib import Path
 
@@ -25,6 +25,10 @@ from vs_orchestrator.config import ENGINES, ConfigError, Episode, load
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
+GRAPH_CHUNK = 32
+"""Episodes per chunk of a --engine graph sweep (each chunk starts its worker's nodes once)."""
+
+
 class UsageError(ValueError):
     """Bad command-line input: reported on one line, exit code 2."""
 
@@ -33,7 +37,8 @@ def _versions() -> dict:
     from importlib import metadata
 
     out = {"python": platform.python_version(), "platform": platform.platform()}
-    for dist in ("numpy", "PyYAML", "opencv-python-headless", "ros-jazzy-rclpy"):
+    for dist in ("numpy", "PyYAML", "opencv-python-headless", "ros-jazzy-rclpy", "pandas", "pyarrow", "matplotlib",
+                 "dask", "distributed"):
         try:
             out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
@@ -45,6 +50,9 @@ def _versions() -> dict:
         out["git_commit"] = subprocess.run(
             ["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
         ).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        out["git_worktree"] = "modified" if dirty else "clean"
     except (OSError, subprocess.CalledProcessError):
         pass
     out["gains_file"] = str(gains.default_gains_path())
@@ -52,8 +60,34 @@ def _versions() -> dict:
 
 
 def _check_engine(engine: str) -> None:
-    if engine == "graph":
-        raise UsageError("--engine graph: the node-graph engine is not available yet; use --engine batch")
+    if engine not in ENGINES:
+        raise UsageError(f"--engine {engine}: allowed {', '.join(ENGINES)}")
+
+
+def _graph_runner(out: Path | None = None):
+    """batch.run_episodes' stand-in for --engine graph: bags under OUT/bags (else bags/), node logs
+    under OUT/logs (else a temporary directory)."""
+    import functools
+
+    from vs_orchestrator import graph
+
+    options = graph.GraphOptions(bag_dir=(out / "bags") if out else "bags", log_dir=(out / "logs") if out else None)
+    return functools.partial(graph.run_episodes, options=options)
+
+
+def _image_episode(args, value: float) -> dict:
+    """--features image: one episode through the camera and detector nodes (vs_orchestrator.image_loop)."""
+    if args.engine != "graph":
+        raise UsageError("--features image runs the node graph: add --engine graph")
+    if args.noise != 0 or args.trial != 0:
+        raise UsageError("--features image: features come from images; use --image-noise [grey levels] "
+                         "instead of --noise, and no --trial")
+    if args.image_noise < 0 or args.blur < 0 or args.rate <= 0:
+        raise UsageError("--image-noise and --blur must be >= 0, --rate > 0")
+    from vs_orchestrator import image_loop
+
+    return image_loop.episode_row(args.method, args.task, value, args.depth, args.interaction, args.seed,
+                                  args.max_iterations, args.rate, not args.fixed_rate, args.image_noise, args.blur)
 
 
 def cmd_episode(args) -> int:
@@ -65,7 +99,11 @@ def cmd_episode(args) -> int:
     if args.trial < 0 or args.seed < 0:
         raise UsageError("--seed and --trial must be >= 0")
     ep = Episode(args.method, args.task, value, float(args.noise), args.depth, args.trial)
-    row = batch.run_episodes([ep], args.seed, Scene(), HaltCriteria(max_iterations=args.max_iterations), args.interaction)[0]
+    if args.features == "image":  # simulator -> camera images -> marker detector -> controller (image_loop)
+        row = _image_episode(args, value)
+    else:
+        runner = _graph_runner() if args.engine == "graph" else batch.run_episodes
+        row = runner([ep], args.seed, Scene(), HaltCriteria(max_iterations=args.max_iterations), args.interaction)[0]
     row.pop("trial")
     if args.json:
         print(json.dumps(row))
@@ -80,43 +118,50 @@ def cmd_episode(args) -> int:
     return 0
 
 
-def write_csv(path: Path, rows: list[dict], columns) -> None:
-    """Write rows atomically: a reader never sees a partial file under the final name."""
-    tmp = path.with_name(path.name + ".partial")
-    with tmp.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(columns))
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
-    tmp.replace(path)
-
-
-def summarise(rows: list[dict]) -> str:
-    """One line per (method, task, depth mode): episodes, success rate, mean iterations."""
-    cells: dict[tuple, list[dict]] = {}
-    for r in rows:
-        cells.setdefault((r["method"], r["task"], r["depth_mode"]), []).append(r)
-    lines = [f"{'method':<7} {'task':<4} {'depth':<8} {'episodes':>8} {'success':>8} {'mean it.':>8} {'max cam. m':>10}"]
-    for (m, t, d), rs in cells.items():
-        ok = [r for r in rs if r["halt_reason"] == "success"]
-        mean_it = np.mean([r["iterations"] for r in ok]) if ok else float("nan")
-        cam = max(r["max_camera_excursion_m"] for r in rs)
-        lines.append(f"{m:<7} {t:<4} {d:<8} {len(rs):>8} {len(ok) / len(rs):>8.0%} {mean_it:>8.1f} {cam:>10.3f}")
-    return "\n".join(lines)
+def _progress(args) -> bool | None:
+    """tqdm bars: off with --no-progress, else on when stderr is a terminal."""
+    return False if args.no_progress else None
 
 
 def cmd_sweep(args) -> int:
     _check_engine(args.engine)
+    from vs_orchestrator import report, sweep, tables
+
     cfg = load(args.config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    episodes = cfg.episodes()
-    rows = batch.run_episodes(episodes, cfg.base_seed, cfg.scene, cfg.criteria, cfg.interaction)
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    graph = args.engine == "graph"
+    engine = {"runner": _graph_runner(out)} if graph else {}
+    run = sweep.run_sweep(cfg, out, workers=args.workers, scheduler=args.scheduler,
+                          chunk_size=args.chunk_size or (GRAPH_CHUNK if graph else None),
+                          progress=_progress(args), restart=args.restart, **engine)
     (out / "config.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     (out / "versions.json").write_text(json.dumps(_versions(), indent=2) + "\n")
-    write_csv(out / "results.csv", rows, batch.COLUMNS)
-    print(summarise(rows))
-    print(f"{len(rows)} episodes -> {out / 'results.csv'}")
+    shutil.copyfile(gains.default_gains_path(), out / "gains.yaml")
+    report.write_tables(out, run.results)
+    print(tables.summary_text(run.results))
+    print(f"{len(run.results)} episodes -> {out / 'results.parquet'}, {out / 'results.csv'} "
+          f"({run.episodes_run} run now in {run.elapsed_s:.1f} s, {run.episodes_resumed} resumed)")
+    if not args.no_report:
+        path = report.build(out, workers=args.workers, scheduler=args.scheduler, progress=_progress(args),
+                            run_ablations=not args.no_ablations)
+        print(f"report -> {path}, {path.with_suffix('.html')}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from vs_orchestrator import report
+
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    out = Path(args.dir)
+    if not (out / "config.yaml").exists():
+        raise UsageError(f"{out}: no config.yaml; not a sweep directory (run `vs-orchestrate sweep` first)")
+    path = report.build(out, workers=args.workers, scheduler=args.scheduler, progress=_progress(args),
+                        run_ablations=args.run_ablations)
+    print(f"report -> {path}, {path.with_suffix('.html')}")
     return 0
 
 
@@ -155,14 +200,37 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--trial", type=int, default=0)
     e.add_argument("--max-iterations", type=int, default=300)
     e.add_argument("--engine", default="batch", choices=ENGINES)
+    e.add_argument("--features", default="sim", choices=("sim", "image"),
+                   help="with --engine graph: features from the simulator, or from rendered camera images "
+                        "through the marker detector node")
+    e.add_argument("--fixed-rate", action="store_true",
+                   help="--features image: the simulator at a fixed rate on the wall clock instead of lockstep")
+    e.add_argument("--rate", type=float, default=32.0, help="--features image: measurement rate [Hz]")
+    e.add_argument("--image-noise", type=float, default=0.0, help="--features image: pixel noise [grey levels]")
+    e.add_argument("--blur", type=float, default=0.0, help="--features image: optical blur sigma [px]")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=cmd_episode)
 
-    s = sub.add_parser("sweep", help="run a grid from a YAML config")
+    s = sub.add_parser("sweep", help="run a grid from a YAML config (resumable), then write DIR/report.md")
     s.add_argument("--config", required=True)
-    s.add_argument("--out", required=True)
+    s.add_argument("--out", required=True, help="output directory DIR; rerunning into it resumes the sweep")
     s.add_argument("--engine", default="batch", choices=ENGINES)
+    s.add_argument("--workers", type=int, help="processes of the local pool (default: every core; 1 = in-process)")
+    s.add_argument("--scheduler", help="Dask scheduler address (tcp://host:port): run the chunks on that cluster")
+    s.add_argument("--chunk-size", type=int, help="episodes per unit of work (default: from the grid and workers)")
+    s.add_argument("--restart", action="store_true", help="discard results stored in DIR instead of resuming")
+    s.add_argument("--no-report", action="store_true", help="stop after the result tables")
+    s.add_argument("--no-ablations", action="store_true", help="write the report without running ablations")
+    s.add_argument("--no-progress", action="store_true", help="no progress bars")
     s.set_defaults(func=cmd_sweep)
+
+    r = sub.add_parser("report", help="rebuild DIR/report.md and .html from the results stored in DIR")
+    r.add_argument("dir")
+    r.add_argument("--workers", type=int, help="processes for rendering figures (default: every core)")
+    r.add_argument("--scheduler", help="Dask scheduler address for --run-ablations")
+    r.add_argument("--run-ablations", action="store_true", help="run (or resume) the config's ablations first")
+    r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    r.set_defaults(func=cmd_report)
 
     c = sub.add_parser("calibrate", help="calibrate per-DOF gains and write the gains file")
     c.add_argument("--methods", nargs="*", choices=list(LAWS))
@@ -175,9 +243,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from vs_orchestrator.sweep import SweepInterrupted
+
     try:
         return args.func(args)
-    except (ConfigError, UsageError, ValueError) as exc:
+    except SweepInterrupted as exc:
+        print(f"vs-orchestrate {args.command}: {exc}", file=sys.stderr)
+        return 130
+    except (ConfigError, UsageError, ValueError, FileNotFoundError) as exc:
         print(f"vs-orchestrate {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

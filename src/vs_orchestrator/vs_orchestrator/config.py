@@ -5,7 +5,9 @@ Every error names the field, what it got and what is allowed (``ConfigError``).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -18,6 +20,9 @@ from vs_core.scene import DEPTH_MODES, Scene
 from vs_core.tasks import TASKS
 
 ENGINES = ("batch", "graph")
+PAPER_METHODS = ("ibvs", "2.5d", "kd", "pcsh")
+ABLATION_FIELDS = ("interaction", "scene", "gains", "trials")
+ABLATION_GAINS = ("uniform",)
 
 
 class ConfigError(ValueError):
@@ -37,6 +42,43 @@ class Episode:
 
 
 @dataclass(frozen=True)
+class Ablation:
+    """A variant of a sweep, run by the report on the cells of the claims that do not reproduce:
+    the fields that are not None replace the sweep's (``scene`` is the whole scene, overrides applied;
+    ``gains="uniform"`` gives each method one gain on all six DOFs, the median of its calibrated ones)."""
+
+    name: str
+    interaction: str | None = None
+    scene: Scene | None = None
+    gains: str | None = None
+    trials: int | None = None
+
+    def describe(self, base: Scene) -> str:
+        """In words, e.g. ``interaction matrix at the goal; 20 trials per noisy cell``."""
+        trials = f"{self.trials} trials per noisy cell" if self.trials is not None else ""
+        return "; ".join(p for p in (self.change(base), trials) if p) or "no change"
+
+    def change(self, base: Scene) -> str:
+        """The modelling choice it changes, e.g. ``target 0.3 m (167 px wide at the goal)``."""
+        parts = []
+        if self.interaction is not None:
+            where = {"current": "the current features", "goal": "the goal", "mean": "the mean of current and goal"}
+            parts.append(f"interaction matrix at {where[self.interaction]}")
+        if self.scene is not None:
+            s = self.scene
+            if s.target_size_m != base.target_size_m:
+                parts.append(f"target {s.target_size_m:g} m ({s.focal_px * s.target_size_m / s.goal_depth_m:.0f} px "
+                             "wide at the goal)")
+            if s.focal_px != base.focal_px:
+                parts.append(f"focal length {s.focal_px:g} px")
+            if s.goal_depth_m != base.goal_depth_m:
+                parts.append(f"goal depth {s.goal_depth_m:g} m")
+        if self.gains == "uniform":
+            parts.append("uniform gains (one per method, the median of its six calibrated gains)")
+        return "; ".join(parts)
+
+
+@dataclass(frozen=True)
 class SweepConfig:
     methods: tuple[str, ...]
     tasks: dict[str, tuple[float, ...]]
@@ -48,6 +90,7 @@ class SweepConfig:
     max_iterations: int = 300
     scene: Scene = field(default_factory=Scene)
     name: str = "sweep"
+    ablations: tuple[Ablation, ...] = ()
 
     @property
     def criteria(self) -> HaltCriteria:
@@ -63,12 +106,28 @@ class SweepConfig:
         return out
 
     def to_dict(self) -> dict:
+        """The config as the YAML mapping that ``parse`` reads back to an equal config."""
         d = asdict(self)
         d["methods"] = list(self.methods)
         d["tasks"] = {k: list(v) for k, v in self.tasks.items()}
         d["noise_px"] = list(self.noise_px)
         d["depth_modes"] = list(self.depth_modes)
+        d["ablations"] = {a["name"]: {k: v for k, v in a.items() if k != "name" and v is not None}
+                          for a in d["ablations"]}
+        if not self.ablations:
+            del d["ablations"]
         return d
+
+    def ablation(self, name: str) -> "SweepConfig":
+        """The sweep's variant ``name`` (one of ``ablations``), itself without ablations."""
+        for a in self.ablations:
+            if a.name == name:
+                return dataclasses.replace(
+                    self, name=f"{self.name}/{a.name}", ablations=(),
+                    interaction=a.interaction if a.interaction is not None else self.interaction,
+                    scene=a.scene if a.scene is not None else self.scene,
+                    trials=a.trials if a.trials is not None else self.trials)
+        raise ValueError(f"no ablation {name!r}; the config has {', '.join(a.name for a in self.ablations) or 'none'}")
 
 
 def _choice(field_name: str, value, allowed) -> str:
@@ -77,6 +136,40 @@ def _choice(field_name: str, value, allowed) -> str:
     if not isinstance(value, str) or value not in allowed:
         raise ConfigError(f"{field_name}: {value!r} is not allowed; allowed: {', '.join(allowed)}")
     return value
+
+
+def _method(field_name: str, value) -> str:
+    if isinstance(value, str) and value in PAPER_METHODS and value not in LAWS:
+        raise ConfigError(f"{field_name}: {value!r} is a method of the paper but has no control law in this "
+                          f"build (vs_core.control.LAWS has {', '.join(LAWS)})")
+    return _choice(field_name, value, tuple(LAWS))
+
+
+def _scene(field_name: str, raw, base: Scene) -> Scene:
+    allowed = ("focal_px", "target_size_m", "goal_depth_m")
+    if not isinstance(raw, dict) or set(raw) - set(allowed):
+        raise ConfigError(f"{field_name}: expected a mapping with {', '.join(allowed)}; got {raw!r}")
+    return dataclasses.replace(base, **{k: _number(f"{field_name}.{k}", v, 1e-9) for k, v in raw.items()})
+
+
+def _ablations(raw, base: Scene) -> tuple[Ablation, ...]:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"ablations: expected a mapping of name to overrides, got {raw!r}")
+    out = []
+    for name, spec in raw.items():
+        where = f"ablations.{name}"
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+            raise ConfigError(f"ablations: name {name!r} must be letters, digits, '_', '.' or '-' (a directory name)")
+        if not isinstance(spec, dict) or not spec or set(spec) - set(ABLATION_FIELDS):
+            raise ConfigError(f"{where}: expected a non-empty mapping of {', '.join(ABLATION_FIELDS)}; got {spec!r}")
+        out.append(Ablation(
+            name,
+            interaction=_choice(f"{where}.interaction", spec["interaction"], INTERACTIONS) if "interaction" in spec else None,
+            scene=_scene(f"{where}.scene", spec["scene"], base) if "scene" in spec else None,
+            gains=_choice(f"{where}.gains", spec["gains"], ABLATION_GAINS) if "gains" in spec else None,
+            trials=_number(f"{where}.trials", spec["trials"], 1, 1e6, integer=True) if "trials" in spec else None,
+        ))
+    return tuple(out)
 
 
 def _number(field_name: str, value, low=-np.inf, high=np.inf, integer=False) -> float:
@@ -119,23 +212,21 @@ def parse(raw) -> SweepConfig:
     if not isinstance(raw, dict):
         raise ConfigError(f"config: expected a mapping at the top level, got {type(raw).__name__}")
     known = {"name", "methods", "tasks", "noise_px", "depth_modes", "trials", "base_seed", "interaction",
-             "max_iterations", "scene"}
+             "max_iterations", "scene", "ablations"}
     unknown = sorted(set(raw) - known)
     if unknown:
         raise ConfigError(f"config: unknown field(s) {', '.join(unknown)}; allowed: {', '.join(sorted(known))}")
     for required in ("methods", "tasks", "noise_px", "depth_modes", "trials"):
         if required not in raw:
             raise ConfigError(f"{required}: missing (required fields: methods, tasks, noise_px, depth_modes, trials)")
-    methods = tuple(_choice(f"methods[{i}]", m, tuple(LAWS)) for i, m in enumerate(_list("methods", raw["methods"])))
+    methods = tuple(_method(f"methods[{i}]", m) for i, m in enumerate(_list("methods", raw["methods"])))
     if not isinstance(raw["tasks"], dict) or not raw["tasks"]:
         raise ConfigError(f"tasks: expected a mapping of task to values, got {raw['tasks']!r}")
     tasks = {_choice("tasks", t, tuple(TASKS)): _task_values(t, v) for t, v in raw["tasks"].items()}
     noise = tuple(_number(f"noise_px[{i}]", n, 0.0, 100.0) for i, n in enumerate(_list("noise_px", raw["noise_px"])))
     depths = tuple(_choice(f"depth_modes[{i}]", d, DEPTH_MODES) for i, d in enumerate(_list("depth_modes", raw["depth_modes"])))
-    scene_raw = raw.get("scene", {}) or {}
-    if not isinstance(scene_raw, dict) or set(scene_raw) - {"focal_px", "target_size_m", "goal_depth_m"}:
-        raise ConfigError(f"scene: expected a mapping with focal_px, target_size_m, goal_depth_m; got {scene_raw!r}")
-    scene = Scene(**{k: _number(f"scene.{k}", v, 1e-9) for k, v in scene_raw.items()})
+    scene = _scene("scene", raw.get("scene", {}) or {}, Scene())
+    ablations = _ablations(raw.get("ablations", {}) or {}, scene)
     for name, values in (("methods", methods), ("noise_px", noise), ("depth_modes", depths)):
         if len(set(values)) != len(values):
             raise ConfigError(f"{name}: duplicate entries in {list(values)}")
@@ -150,6 +241,7 @@ def parse(raw) -> SweepConfig:
         max_iterations=_number("max_iterations", raw.get("max_iterations", 300), 1, 1e6, integer=True),
         scene=scene,
         name=str(raw.get("name", "sweep")),
+        ablations=ablations,
     )
 
 

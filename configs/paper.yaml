@@ -1,0 +1,22 @@
+# The paper's grid (section 5, SPEC.md): all four methods, all four tasks on their default grids,
+# noise 0..0.8 px with 100 trials per noisy cell, all three depth modes (~332,000 episodes).
+# `vs-orchestrate sweep --config configs/paper.yaml --out results/paper` (resumable; then the report).
+name: paper
+base_seed: 0
+methods: [ibvs, 2.5d, kd, pcsh]
+tasks:
+  t1: default   # 30..210 deg every 10
+  t2: default   # -1..+1 m every 0.1, without 0
+  t3: default   # 10..80 deg every 5
+  t4: default   # 10..80 deg every 5
+noise_px: [0.0, 0.2, 0.4, 0.6, 0.8]
+depth_modes: ["true", goal, initial]
+trials: 100
+max_iterations: 300
+# Variants run by the report on the cells of the claims that do not fully reproduce (fewer trials:
+# the claims read cell means).
+ablations:
+  interaction_goal: {interaction: goal, trials: 20}
+  interaction_mean: {interaction: mean, trials: 20}
+  target_0.3m: {scene: {target_size_m: 0.3}, trials: 20}
+  uniform_gains: {gains: uniform, trials: 20}

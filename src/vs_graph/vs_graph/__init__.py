@@ -1,0 +1,1 @@
+"""The node graph's contract in code: topics, QoS, message conversions, parameters, node runtime."""

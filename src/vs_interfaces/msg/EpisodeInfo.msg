@@ -1,0 +1,39 @@
+# What identifies the running episode, published latched (reliable, transient local, depth 1) by the
+# simulator when the episode starts. The metrics node takes the episode's halt criteria and its bag
+# name from it.
+
+# frame_id: empty; stamp: stamp of measurement 0 of the episode.
+std_msgs/Header header
+
+# Episode counter, from 0 (FeaturePoints.episode of every measurement of the episode).
+uint32 episode
+# Control method: "ibvs", "2.5d", "kd" or "pcsh" [-] (informative for the simulator).
+string method
+# Task: "t1" .. "t4"; value in the task's unit (deg for t1, t3, t4; m for t2).
+string task
+float64 value
+# Standard deviation of the Gaussian pixel noise on u and v of every measured point [px].
+float64 noise_px
+# Depth mode of the controller: "true", "goal" or "initial" [-].
+string depth_mode
+# Trial index within the cell, from 0.
+uint32 trial
+# Base seed of the sweep (results.csv's seed column) [-].
+uint64 base_seed
+# Noise stream of the episode (vs_core.noise.episode_seed of the fields above, unless the caller chose
+# another) [-].
+uint64 seed
+# Halt criteria (SPEC.md "Halt criteria", vs_core.halt.HaltCriteria): halt at measurement
+# max_iterations at the latest; success below success_px [px]; steady when the error spread over
+# steady_iterations iterations is below steady_px [px]; diverged_retreat beyond retreat_m [m];
+# diverged_fov beyond fov_px [px].
+uint32 max_iterations
+float64 success_px
+uint32 steady_iterations
+float64 steady_px
+float64 retreat_m
+float64 fov_px
+# Measurement rate [Hz]: one control step lasts 1 / rate_hz seconds of (simulation) time.
+float64 rate_hz
+# True when the simulator runs in lockstep on /clock, false when it runs on the wall clock.
+bool lockstep

@@ -1,0 +1,306 @@
+"""The metrics node: halt criteria and metrics of each episode, its result, and its bag.
+
+It joins the streams of one measurement (features, features_true, camera_pose by stamp; /clock too
+in lockstep), applies vs_core's halt criteria to it (``EpisodeMetrics``, the batch engine's code),
+publishes its verdict on ``episode_progress`` (the simulator stops at a halt verdict; in lockstep it
+also waits for it), then takes the controller's twist and status for that measurement: a law failure
+halts there. At a halt it publishes the EpisodeResult and closes the episode's bag.
+
+The bag holds, in stamp order: the episode's EpisodeInfo, goal_features and camera_info (stamped with
+measurement 0), then for every measurement k = 0..K its /clock, features, features_true, camera_pose
+and episode_progress, and the controller's cmd_twist and status of k for k < K (and of K when the law
+failed at K), then the EpisodeResult. Messages of measurement K + 1 that a law failure let through are
+not part of the episode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.node import Node
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo
+from std_srvs.srv import Trigger
+from vs_interfaces.msg import ControllerStatus, EpisodeInfo, EpisodeProgress, EpisodeResult, FeaturePoints
+
+from vs_core.halt import Halt
+from vs_graph import contract
+from vs_graph.convert import Intrinsics, point_arrays, pose_matrix, stamp_ns, to_stamp
+from vs_graph.params import declare, load_spec
+from vs_graph.runtime import run_node
+
+from vs_metrics.bag import EpisodeBag, bag_name, ros_type_name
+from vs_metrics.episode import EpisodeMetrics, episode_criteria
+
+SPECS = load_spec("vs_metrics", "parameters.yaml")
+MAX_BUFFERED = 4096
+"""Messages kept per stream while waiting for the rest of their measurement (or for their episode)."""
+
+
+@dataclass
+class Record:
+    """The episode being measured."""
+
+    info: EpisodeInfo
+    metrics: EpisodeMetrics | None = None
+    bag: EpisodeBag | None = None
+    stamp: int = 0
+    awaiting_control: bool = False
+    measurement: list = field(default_factory=list)
+    done: bool = False
+
+
+class MetricsNode(Node):
+    """Parameters: parameters.yaml. Service abort_episode ends the running episode as node_died."""
+
+    def __init__(self, name: str = "metrics_node", **node_kwargs):
+        super().__init__(name, **node_kwargs)
+        self.cfg = cfg = declare(self, SPECS)
+        self.bag_dir = Path(cfg["bag_dir"])
+        self.results: list[EpisodeResult] = []
+        """Every EpisodeResult this node published, in order."""
+        self._record: Record | None = None
+        self._finished: set[int] = set()
+        self._goal: FeaturePoints | None = None
+        self._camera: Intrinsics | None = None
+        self._latched: dict[str, object] = {}
+        self._points: dict[str, dict] = {contract.FEATURES: {}, contract.FEATURES_TRUE: {}}
+        self._stamped: dict[str, dict] = {"pose": {}, "twist": {}, "status": {}, "clock": {}}
+
+        self._result_pub = self.create_publisher(EpisodeResult, contract.EPISODE_RESULT, contract.RESULTS)
+        self._progress_pub = self.create_publisher(EpisodeProgress, contract.EPISODE_PROGRESS, contract.STREAM)
+        self._subs = {}
+        for msg_type, topic, callback, qos in (
+            (EpisodeInfo, contract.EPISODE, self._on_episode, contract.LATCHED),
+            (FeaturePoints, contract.GOAL_FEATURES, self._on_goal, contract.LATCHED),
+            (CameraInfo, contract.CAMERA_INFO, self._on_camera_info, contract.LATCHED),
+            (FeaturePoints, contract.FEATURES, lambda m: self._on_points(contract.FEATURES, m), contract.STREAM),
+            (FeaturePoints, contract.FEATURES_TRUE, lambda m: self._on_points(contract.FEATURES_TRUE, m), contract.STREAM),
+            (PoseStamped, contract.CAMERA_POSE, lambda m: self._on_stamped("pose", m.header.stamp, m), contract.STREAM),
+            (TwistStamped, contract.CMD_TWIST, lambda m: self._on_stamped("twist", m.header.stamp, m), contract.STREAM),
+            (ControllerStatus, cfg["status_topic"], lambda m: self._on_stamped("status", m.header.stamp, m), contract.STATUS_QOS),
+            (Clock, contract.CLOCK, lambda m: self._on_stamped("clock", m.clock, m), contract.STREAM),
+        ):
+            self._subs[topic] = self.create_subscription(msg_type, topic, callback, qos)
+        # A second, transient-local subscription gets the twists a controller published before it was
+        # matched (the volatile one alone stalls such an episode); the first matches any publisher.
+        self._late_twists = self.create_subscription(TwistStamped, contract.CMD_TWIST,
+                                                     lambda m: self._on_stamped("twist", m.header.stamp, m),
+                                                     contract.COMMANDS)
+        self._topic = {key: self._subs[topic].topic_name for key, topic in (
+            ("episode", contract.EPISODE), ("goal", contract.GOAL_FEATURES), ("camera_info", contract.CAMERA_INFO),
+            ("features", contract.FEATURES), ("features_true", contract.FEATURES_TRUE), ("pose", contract.CAMERA_POSE),
+            ("twist", contract.CMD_TWIST), ("status", cfg["status_topic"]), ("clock", contract.CLOCK))}
+        self._topic["progress"] = self._progress_pub.topic_name
+        self._topic["result"] = self._result_pub.topic_name
+        self.create_service(Trigger, contract.ABORT_EPISODE, self._on_abort)
+        self.get_logger().info(f"up: bags {'in ' + str(self.bag_dir.resolve()) if cfg['record'] else 'off'}")
+
+    # --- inputs -----------------------------------------------------------------------------------
+
+    def _on_episode(self, msg: EpisodeInfo) -> None:
+        if msg.episode in self._finished or (self._record is not None and self._record.info.episode == msg.episode):
+            return
+        if self._record is not None and not self._record.done:
+            self.get_logger().warning(f"episode {self._record.info.episode} preempted by episode {msg.episode}: no result")
+            self._close_bag(self._record)
+        stamp0 = stamp_ns(msg.header.stamp)
+        for table in self._stamped.values():
+            for stamp in [s for s in table if s < stamp0]:
+                del table[stamp]
+        for table in self._points.values():
+            for key in [k for k in table if k[0] != msg.episode]:
+                del table[key]
+        self._record = Record(info=msg)
+        self._advance()
+
+    def _on_goal(self, msg: FeaturePoints) -> None:
+        self._goal = msg
+        self._latched["goal"] = msg
+        self._advance()
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            self._camera = Intrinsics.from_msg(msg)
+        except ValueError as exc:
+            self.get_logger().error(f"camera_info ignored: {exc}")
+            return
+        self._latched["camera_info"] = msg
+        self._advance()
+
+    def _on_points(self, topic: str, msg: FeaturePoints) -> None:
+        table = self._points[topic]
+        key = (msg.episode, msg.iteration)
+        if key not in table:
+            table[key] = msg
+            _bound(table)
+            self._advance()
+
+    def _on_stamped(self, kind: str, stamp, msg) -> None:
+        table = self._stamped[kind]
+        ns = stamp_ns(stamp)
+        if ns in table:
+            return  # the answer to a resent measurement: the first one counts
+        table[ns] = msg
+        _bound(table)
+        self._advance()
+
+    # --- the episode --------------------------------------------------------------------------------
+
+    def _advance(self) -> None:
+        """Observe every measurement whose messages are all here, in order, until the halt."""
+        rec = self._record
+        if rec is None or rec.done or self._goal is None or self._camera is None:
+            return
+        if rec.metrics is None:
+            self._begin(rec)
+        while not rec.done:
+            if rec.awaiting_control:
+                status = self._stamped["status"].get(rec.stamp)
+                twist = self._stamped["twist"].get(rec.stamp)
+                if status is None or twist is None:
+                    return
+                halt = rec.metrics.control(status.code, status.law_status)
+                self._commit(rec, ("twist", twist), ("status", status))
+                rec.awaiting_control = False
+                if halt != Halt.RUNNING:
+                    self._write(rec, "progress", rec.stamp, self._publish_progress(rec, halt))
+                    self._finish(rec)
+                    return
+            k = rec.metrics.iteration + 1
+            key = (rec.info.episode, k)
+            meas = self._points[contract.FEATURES].get(key)
+            true = self._points[contract.FEATURES_TRUE].get(key)
+            if meas is None or true is None:
+                return
+            stamp = stamp_ns(true.header.stamp)
+            pose = self._stamped["pose"].get(stamp)
+            clock = self._stamped["clock"].get(stamp)
+            if pose is None or (rec.info.lockstep and clock is None):
+                return
+            halt = rec.metrics.observe(self._core(meas), self._core(true), np.asarray(true.depth, dtype=float),
+                                       pose_matrix(pose))
+            rec.stamp = stamp
+            del self._points[contract.FEATURES][key], self._points[contract.FEATURES_TRUE][key]
+            self._stamped["pose"].pop(stamp)
+            rec.measurement = [("features", meas), ("features_true", true), ("pose", pose)]
+            if clock is not None:
+                rec.measurement.insert(0, ("clock", self._stamped["clock"].pop(stamp)))
+            rec.measurement.append(("progress", self._publish_progress(rec, halt)))
+            if halt != Halt.RUNNING:
+                self._commit(rec)
+                self._finish(rec)
+                return
+            rec.awaiting_control = True
+
+    def _core(self, msg: FeaturePoints) -> np.ndarray:
+        x, y, _ = point_arrays(msg)
+        return self._camera.to_core(x, y)
+
+    def _criteria(self, info: EpisodeInfo):
+        return episode_criteria(info)
+
+    def _begin(self, rec: Record) -> None:
+        x, y, _ = point_arrays(self._goal)
+        rec.metrics = EpisodeMetrics(self._criteria(rec.info), self._camera.to_core(x, y))
+        if self.cfg["record"]:
+            i = rec.info
+            try:
+                rec.bag = EpisodeBag(self.bag_dir / bag_name(i.method, i.task, i.value, i.noise_px, i.depth_mode, i.trial))
+            except OSError as exc:
+                self.get_logger().error(f"episode {i.episode}: not recorded: {exc}")
+                return
+            stamp0 = stamp_ns(i.header.stamp)
+            self._write(rec, "episode", stamp0, i)
+            for kind in ("goal", "camera_info"):
+                self._write(rec, kind, stamp0, self._latched[kind])
+
+    def _publish_progress(self, rec: Record, halt: Halt) -> EpisodeProgress:
+        msg = EpisodeProgress(episode=rec.info.episode, iteration=max(rec.metrics.iteration, 0),
+                              halt_reason="running" if halt == Halt.RUNNING else halt.label, error_px=rec.metrics.error_px)
+        msg.header.stamp = to_stamp(rec.stamp)
+        self._progress_pub.publish(msg)
+        return msg
+
+    def _commit(self, rec: Record, *control) -> None:
+        """Write measurement k's messages (and the control answering it) to the bag."""
+        for kind, msg in rec.measurement:
+            self._write(rec, kind, rec.stamp, msg)
+        rec.measurement = []
+        for kind, msg in control:
+            self._stamped[kind].pop(rec.stamp, None)
+            self._write(rec, kind, rec.stamp, msg)
+
+    def _write(self, rec: Record, kind: str, stamp: int, msg) -> None:
+        if rec.bag is not None:
+            rec.bag.write(self._topic[kind], ros_type_name(msg), stamp, serialize_message(msg))
+
+    def _finish(self, rec: Record) -> None:
+        i = rec.info
+        row = rec.metrics.row()
+        result = EpisodeResult(episode=i.episode, method=i.method, task=i.task, value=i.value, noise_px=i.noise_px,
+                               depth_mode=i.depth_mode, trial=i.trial, seed=i.base_seed, iterations=int(row["iterations"]),
+                               final_error_px=row["final_error_px"], final_error_true_px=row["final_error_true_px"],
+                               max_feature_excursion_px=row["max_feature_excursion_px"],
+                               max_camera_excursion_m=row["max_camera_excursion_m"],
+                               max_camera_rotation_deg=row["max_camera_rotation_deg"], halt_reason=row["halt_reason"])
+        result.header.stamp = to_stamp(rec.stamp if rec.metrics.tracker is not None else stamp_ns(i.header.stamp))
+        rec.done = True
+        self._finished.add(i.episode)
+        self._write(rec, "result", stamp_ns(result.header.stamp), result)
+        self._close_bag(rec)
+        self.results.append(result)
+        self._result_pub.publish(result)
+
+    def _close_bag(self, rec: Record) -> None:
+        if rec.bag is not None:
+            rec.bag.close()
+
+    def _on_abort(self, request: Trigger.Request, response: Trigger.Response):
+        rec = self._record
+        if rec is None or rec.done:
+            response.success, response.message = False, "no episode is running"
+            return response
+        if rec.metrics is None:  # nothing measured yet (no goal or camera_info either)
+            rec.metrics = EpisodeMetrics(self._criteria(rec.info), np.zeros((0, 2)))
+        self.get_logger().warning(f"episode {rec.info.episode} aborted as node_died; {self._pending(rec)}")
+        if rec.measurement:
+            self._commit(rec)
+        rec.metrics.end(Halt.NODE_DIED)
+        self._finish(rec)
+        response.success, response.message = True, f"episode {rec.info.episode} ended: node_died"
+        return response
+
+    def _pending(self, rec: Record) -> str:
+        """What the episode waits for (for the log of an aborted episode)."""
+        if rec.metrics is None:
+            return "no goal_features or camera_info yet"
+        k = rec.metrics.iteration
+        if rec.awaiting_control:
+            have = {kind: rec.stamp in self._stamped[kind] for kind in ("twist", "status")}
+            return f"measurement {k} observed, waiting for its " + " and ".join(kind for kind, ok in have.items() if not ok)
+        key = (rec.info.episode, k + 1)
+        have = {"features": key in self._points[contract.FEATURES], "features_true": key in self._points[contract.FEATURES_TRUE]}
+        true = self._points[contract.FEATURES_TRUE].get(key)
+        if true is not None:
+            stamp = stamp_ns(true.header.stamp)
+            have.update(camera_pose=stamp in self._stamped["pose"], clock=stamp in self._stamped["clock"])
+        return f"waiting for measurement {k + 1}: missing " + ", ".join(kind for kind, ok in have.items() if not ok)
+
+    def close(self) -> None:
+        """Close the bag of an unfinished episode (shutdown): readable, without a result."""
+        if self._record is not None and not self._record.done:
+            self._close_bag(self._record)
+
+
+def _bound(table: dict) -> None:
+    while len(table) > MAX_BUFFERED:
+        del table[min(table)]
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(lambda context: MetricsNode(context=context), args, "metrics_node")

@@ -1,0 +1,317 @@
+"""``vs-bag``: look at, measure, export and replay recorded servo episodes (MCAP bags).
+
+BAG is a rosbag2 directory (metadata.yaml and .mcap), a bare .mcap file, or a directory of bags
+(a whole sweep), searched recursively. Bags from a camera pipeline (features, goal_features,
+camera_info and cmd_twist only) read too; what needs the simulator's truth says so.
+
+Exit codes: 0 done; 1 a recomputed result or a replayed twist differs from the recording, or the
+recording is too incomplete to check (``metrics``, ``replay``); 2 bad input (not a bag, unknown
+message types, an empty bag, bad arguments): one line naming the file and the problem; 3 an
+internal error (one line; ``VS_BAG_DEBUG=1`` shows the traceback). A bag cut short is read up to
+its last intact chunk and what is missing is reported on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+CRITERIA = {"max_iterations": (int, "iterations"), "success_px": (float, "px"), "steady_iterations": (int, "iterations"),
+            "steady_px": (float, "px"), "retreat_m": (float, "m"), "fov_px": (float, "px")}
+"""The halt criteria (vs_core.halt.HaltCriteria fields) ``metrics`` takes as options."""
+EXIT_DIFFERS = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 3
+
+
+class _Run:
+    """Collects per-bag errors and warnings of one command, and its exit code."""
+
+    def __init__(self, command: str):
+        self.command = command
+        self.code = 0
+
+    def error(self, text: str) -> None:
+        print(f"vs-bag {self.command}: error: {text}", file=sys.stderr)
+        self.code = max(self.code, EXIT_BAD_INPUT)
+
+    def warn(self, text: str) -> None:
+        print(f"vs-bag {self.command}: missing: {text}", file=sys.stderr)
+
+    def differs(self) -> None:
+        self.code = max(self.code, EXIT_DIFFERS)
+
+
+def _bags(paths: list[str], run: _Run):
+    from vs_orchestrator.bagread import BagError, find_bags
+
+    for p in paths:
+        try:
+            found = find_bags(p)
+        except BagError as exc:
+            run.error(str(exc))
+            continue
+        yield from found
+
+
+def cmd_info(args) -> int:
+    from vs_orchestrator import bagtools
+    from vs_orchestrator.bagread import BagError
+
+    run = _Run("info")
+    docs = []
+    for bag in _bags(args.bag, run):
+        try:
+            d = bagtools.info(bag)
+        except BagError as exc:
+            run.error(str(exc))
+            continue
+        docs.append(d)
+        if not args.json:
+            print(bagtools.format_info(d))
+    if args.json:
+        print(json.dumps(docs, indent=1, default=_json_default))
+    return run.code
+
+
+def cmd_metrics(args) -> int:
+    from vs_core.halt import HaltCriteria
+    from vs_orchestrator import bagtools
+    from vs_orchestrator.bagread import BagError
+
+    run = _Run("metrics")
+    criteria = {name: getattr(args, name) for name in CRITERIA if getattr(args, name) is not None}
+    try:
+        HaltCriteria(**criteria)
+    except ValueError as exc:
+        run.error(str(exc))
+        return run.code
+    docs = []
+    n_ok = n_all = 0
+    for bag in _bags(args.bag, run):
+        try:
+            results, problems = bagtools.recompute(bag, criteria)
+        except BagError as exc:
+            run.error(str(exc))
+            continue
+        for p in problems:
+            run.warn(p)
+        if not args.json:
+            print(f"{bag.path}:")
+        for r in results:
+            n_all += 1
+            n_ok += r.ok
+            if not r.ok:
+                run.differs()
+            if args.json:
+                docs.append({"bag": str(bag.path), "episode": r.ctx.episode, "ok": r.ok, "recomputed": r.metrics,
+                             "recorded": _result_fields(r.ctx.result), "differences": r.differences,
+                             "problems": r.problems})
+            else:
+                print(bagtools.format_recomputed(r))
+    if args.json:
+        print(json.dumps(docs, indent=1, default=_json_default))
+    elif n_all:
+        print(f"{n_ok} of {n_all} episodes match their recorded results")
+    return run.code
+
+
+def _result_fields(result: dict | None) -> dict | None:
+    if result is None:
+        return None
+    from vs_core.engine import METRICS
+
+    return {k: result.get(k) for k in (*METRICS, "halt_reason")}
+
+
+def cmd_export(args) -> int:
+    from vs_orchestrator import bagtools
+    from vs_orchestrator.bagread import BagError
+    from vs_orchestrator.bagsteps import EpisodeStream, Steps
+
+    run = _Run("export")
+    bags = list(_bags(args.bag, run))
+    if not bags:
+        return run.code
+    writer = bagtools.TableWriter(Path(args.out))
+    n_points = 0
+    good = []
+    for bag in bags:
+        try:
+            n_points = max(n_points, bagtools.probe_points(bag))
+            good.append(bag)
+        except BagError as exc:
+            run.error(str(exc))
+    episodes = 0
+    try:
+        for bag in good:
+            stream = EpisodeStream(bag)
+            try:
+                for event in stream:
+                    if isinstance(event, Steps):
+                        writer.add(bagtools.step_table(event, str(bag.path), n_points))
+                    else:
+                        episodes += 1
+                bagtools.require_messages(stream)
+            except BagError as exc:
+                run.error(str(exc))
+                continue
+            for p in bagtools.describe_problems(stream):
+                run.warn(p)
+    finally:
+        writer.close()
+    print(f"{writer.rows} steps of {episodes} episodes from {len(good)} bag(s) -> {args.out}")
+    return run.code
+
+
+def cmd_plot(args) -> int:
+    from vs_orchestrator import bagplot
+    from vs_orchestrator.bagread import BagError
+
+    run = _Run("plot")
+    total = 0
+    for bag in _bags(args.bag, run):
+        try:
+            paths, stream = bagplot.plot_bag(bag, Path(args.out), args.episode)
+        except BagError as exc:
+            run.error(str(exc))
+            continue
+        from vs_orchestrator.bagtools import describe_problems
+
+        for p in describe_problems(stream):
+            run.warn(p)
+        if args.episode is not None and not paths:
+            run.error(f"{bag.path}: no episode {args.episode} in this bag")
+        total += len(paths)
+        for p in paths:
+            print(p)
+    print(f"{total} figure(s) in {args.out}")
+    return run.code
+
+
+def cmd_replay(args) -> int:
+    from vs_orchestrator import bagreplay
+    from vs_orchestrator.bagread import BagError
+    from vs_orchestrator.bagtools import describe_problems
+
+    run = _Run("replay")
+    try:
+        overrides = bagreplay.parse_params(args.param)
+    except ValueError as exc:
+        run.error(str(exc))
+        return run.code
+    docs = []
+    for bag in _bags(args.bag, run):
+        try:
+            comps, stream = bagreplay.replay_bag(bag, args.controller, overrides, args.tolerance)
+        except (BagError, ValueError) as exc:
+            run.error(str(exc))
+            continue
+        for p in describe_problems(stream):
+            run.warn(p)
+        if not args.json:
+            print(f"{bag.path}:")
+        for comp in comps:
+            if comp.differs(args.tolerance):
+                run.differs()
+            if args.json:
+                docs.append({"bag": str(bag.path), "episode": comp.ctx.episode, "method": comp.method,
+                             "parameters": comp.parameters, "steps": comp.steps, "compared": comp.compared,
+                             "max_deviation": comp.max_deviation,
+                             "max_deviation_iteration": comp.max_deviation_iteration,
+                             "first_differing_iteration": comp.first_differing_iteration,
+                             "status_differences": comp.status_differences, "problems": comp.problems})
+            else:
+                print(bagreplay.format_comparison(comp, args.tolerance))
+    if args.json:
+        print(json.dumps(docs, indent=1, default=_json_default))
+    return run.code
+
+
+def _json_default(value):
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return str(value)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from vs_core.halt import HaltCriteria
+
+    p = argparse.ArgumentParser(prog="vs-bag", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    i = sub.add_parser("info", help="episodes, topics and types, message counts, duration, halt reasons")
+    i.add_argument("bag", nargs="+", help="bag directory, .mcap file or directory of bags")
+    i.add_argument("--json", action="store_true", help="print one JSON document")
+    i.set_defaults(func=cmd_info)
+
+    m = sub.add_parser("metrics", help="recompute each episode's metrics and halt reason; exit 1 where they differ")
+    m.add_argument("bag", nargs="+")
+    for name, (kind, unit) in CRITERIA.items():
+        m.add_argument(f"--{name.replace('_', '-')}", type=kind,
+                       help=f"halt criterion {name} [{unit}] instead of the episode's recorded one (EpisodeInfo; "
+                            f"{getattr(HaltCriteria(), name)!r} when the bag predates it)")
+    m.add_argument("--json", action="store_true")
+    m.set_defaults(func=cmd_metrics)
+
+    pl = sub.add_parser("plot", help="feature trajectories, camera path, error and twist figures (PNG)")
+    pl.add_argument("bag", nargs="+")
+    pl.add_argument("--episode", type=int, help="only this episode (default: every episode)")
+    pl.add_argument("--out", required=True, help="output directory")
+    pl.set_defaults(func=cmd_plot)
+
+    e = sub.add_parser("export", help="one tidy table of every step of every episode (Parquet or CSV)")
+    e.add_argument("bag", nargs="+")
+    e.add_argument("--out", required=True, help="output file, .parquet or .csv")
+    e.set_defaults(func=cmd_export)
+
+    r = sub.add_parser("replay", help="feed the recorded features to a controller node; compare its twists")
+    r.add_argument("bag", nargs="+")
+    r.add_argument("--controller", choices=("ibvs", "2.5d", "kd", "pcsh"),
+                   help="controller method (default: the recorded one)")
+    r.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="controller parameter override, e.g. gains=[0.1,0.1,0.2,0.1,0.1,0.3] (repeatable)")
+    r.add_argument("--tolerance", type=float, default=1e-9,
+                   help="largest twist deviation [m/s, rad/s] counted as equal (default 1e-9)")
+    r.add_argument("--json", action="store_true")
+    r.set_defaults(func=cmd_replay)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "export" and Path(args.out).suffix.lower() not in (".parquet", ".csv"):
+            print(f"vs-bag export: error: --out {args.out}: the file name must end in .parquet or .csv", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        if args.command == "replay" and not (args.tolerance >= 0 and math.isfinite(args.tolerance)):
+            print(f"vs-bag replay: error: --tolerance must be a finite number >= 0, got {args.tolerance}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        return args.func(args)
+    except KeyboardInterrupt:
+        print(f"vs-bag {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as exc:  # never a traceback on the user's terminal, unless asked for
+        if os.environ.get("VS_BAG_DEBUG"):
+            raise
+        print(f"vs-bag {args.command}: internal error: {type(exc).__name__}: {exc} (VS_BAG_DEBUG=1 shows the traceback)",
+              file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,705 @@
+"""Streaming reading of MCAP bags: rosbag2 directories, bare .mcap files, directories of bags.
+
+A bag is read record by record, one chunk at a time, so memory does not grow with the bag. Message
+definitions come from the bag's own schema records (a bag from a camera pipeline with other types,
+or older versions of the project's types, still reads); a type without a definition in the bag falls
+back to the ROS 2 Jazzy definitions. Messages of the topics a caller asks for are decoded chunk by
+chunk into columns (``cdr.Program``): each chunk gives one ``Batch`` per topic.
+
+A file cut short (a recorder killed with SIGKILL leaves no summary, no footer and no metadata.yaml)
+is read up to its last intact record: every complete chunk is used, and ``FileStatus.problem`` says
+where and how the file ends. The top-level records are read here rather than with mcap's
+``StreamReader`` because that one parses every message index record, which halves the throughput on
+the workbench's small messages; the records themselves are parsed with mcap's record classes.
+
+Anything that is not a readable bag raises ``BagError``: one line naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import struct
+import zlib
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Schema
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+from vs_orchestrator.cdr import DecodeError, Program, Unsupported
+
+MAGIC = b"\x89MCAP0\r\n"
+METADATA = "metadata.yaml"
+IDL_SEPARATOR = "=" * 80 + "\n"
+_HEAD = struct.Struct("<BQ")  # record opcode, payload length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size
+PENDING_TOP_LEVEL_BYTES = 1 << 20
+"""Messages written outside chunks (unchunked MCAP) are gathered into batches of about this size."""
+
+_OTHER_FORMATS = {
+    b"SQLite format 3\x00": "a rosbag2 SQLite3 bag (only MCAP storage is supported)",
+    b"#ROSBAG V": "a ROS 1 bag (only ROS 2 MCAP bags are supported)",
+}
+
+
+class BagError(Exception):
+    """A file or directory that is not a readable bag; the message names it and the problem."""
+
+    def __init__(self, path: Path | str, problem: str):
+        super().__init__(f"{path}: {problem}")
+        self.path = Path(path)
+        self.problem = problem
+
+
+# --- what a bag is ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Bag:
+    """One bag: its MCAP files in recording order and its rosbag2 metadata (None when absent).
+
+    ``path`` is the rosbag2 directory or the bare .mcap file; ``compression`` is rosbag2's
+    compression mode: "" (none, or chunk compression inside the MCAP), "file" or "message".
+    """
+
+    path: Path
+    files: tuple[Path, ...]
+    metadata: dict | None
+    compression: str = ""
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def size(self) -> int:
+        return sum(f.stat().st_size for f in self.files if f.exists())
+
+    def recorded_counts(self) -> dict[str, int] | None:
+        """Message count per topic according to metadata.yaml (None without it)."""
+        if self.metadata is None:
+            return None
+        out = {}
+        for entry in self.metadata.get("topics_with_message_count") or []:
+            meta = entry.get("topic_metadata") or {}
+            if "name" in meta:
+                out[meta["name"]] = int(entry.get("message_count", 0))
+        return out
+
+
+def find_bags(path: Path | str) -> list[Bag]:
+    """The bags at ``path``: a rosbag2 directory, a bare .mcap file or a directory holding bags
+    (searched recursively, in sorted order). BagError when there is none or ``path`` is no bag."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(path, "no such file or directory")
+    if path.is_file():
+        if path.name == METADATA:
+            return [_directory_bag(path.parent)]
+        _check_magic(path)
+        return [Bag(path, (path,), None)]
+    bag = _directory_bag(path, strict=False)
+    if bag is not None:
+        return [bag]
+    bags = []
+    for child in sorted(path.iterdir()):
+        if child.name.startswith("."):
+            continue
+        if child.is_dir():
+            try:
+                bags.extend(find_bags(child))
+            except BagError as exc:
+                if exc.problem != "no bags in this directory":
+                    raise
+        elif child.suffix == ".mcap":
+            bags.append(Bag(child, (child,), None))
+    if not bags:
+        raise BagError(path, "no bags in this directory")
+    return bags
+
+
+def _directory_bag(path: Path, strict: bool = True) -> Bag | None:
+    """A rosbag2 directory (metadata.yaml, or .mcap files only: a recording cut short)."""
+    meta_path = path / METADATA
+    mcaps = sorted(p for p in path.iterdir() if p.is_file() and (p.suffix == ".mcap" or p.name.endswith(".mcap.zstd")))
+    if not meta_path.exists():
+        if mcaps:
+            return Bag(path, tuple(mcaps), None, "file" if mcaps[0].name.endswith(".zstd") else "")
+        if strict:
+            raise BagError(path, f"no {METADATA} and no .mcap file: not a rosbag2 directory")
+        return None
+    try:
+        raw = yaml.safe_load(meta_path.read_text())
+        info = raw["rosbag2_bagfile_information"]
+    except (yaml.YAMLError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        raise BagError(meta_path, f"not a rosbag2 metadata file ({type(exc).__name__})") from None
+    storage = info.get("storage_identifier", "")
+    if storage != "mcap":
+        raise BagError(path, f"storage {storage!r}: only MCAP bags are supported")
+    mode = (info.get("compression_mode") or "").lower()
+    if mode not in ("", "none", "file", "message"):
+        raise BagError(path, f"unknown compression mode {mode!r}")
+    if mode in ("file", "message") and (info.get("compression_format") or "zstd") != "zstd":
+        raise BagError(path, f"compression format {info.get('compression_format')!r}: only zstd is supported")
+    names = info.get("relative_file_paths") or [p.name for p in mcaps]
+    files = tuple(path / n for n in names)
+    missing = [f.name for f in files if not f.exists()]
+    if missing:
+        raise BagError(path, f"{METADATA} lists {', '.join(missing)}, which does not exist")
+    return Bag(path, files, info, "" if mode == "none" else mode)
+
+
+def _check_magic(path: Path) -> None:
+    with path.open("rb") as fh:
+        head = fh.read(len(MAGIC))
+    if not head:
+        raise BagError(path, "empty file (0 bytes), not a bag")
+    if head != MAGIC:
+        if path.name.endswith(".zstd") and head[:4] == b"\x28\xb5\x2f\xfd":
+            return
+        for magic, what in _OTHER_FORMATS.items():
+            if head == magic[:len(MAGIC)]:
+                raise BagError(path, what)
+        raise BagError(path, "not an MCAP file (it does not start with the MCAP magic bytes)")
+
+
+# --- what reading found -------------------------------------------------------------------------
+
+@dataclass
+class TopicStats:
+    """Messages of one topic read so far: type, count, first and last log time [ns]."""
+
+    topic: str
+    msgtype: str
+    count: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+
+    def add(self, count: int, first_ns: int, last_ns: int) -> None:
+        self.count += count
+        self.first_ns = first_ns if self.first_ns is None else min(self.first_ns, first_ns)
+        self.last_ns = last_ns if self.last_ns is None else max(self.last_ns, last_ns)
+
+
+@dataclass
+class FileStatus:
+    """How far one MCAP file could be read: ``complete`` when its footer was reached, else
+    ``problem`` says where it ends (``intact_bytes`` of ``size`` bytes were usable)."""
+
+    path: Path
+    size: int
+    complete: bool = False
+    intact_bytes: int = 0
+    chunks: int = 0
+    messages: int = 0
+    problem: str | None = None
+
+
+@dataclass
+class Batch:
+    """Messages of one topic from one chunk, in log-time order: ``log_ns`` (n,) int64 and the
+    decoded ``columns`` (field path -> array with leading axis n, see ``cdr``)."""
+
+    topic: str
+    msgtype: str
+    log_ns: np.ndarray
+    columns: dict[str, np.ndarray]
+
+    def __len__(self) -> int:
+        return int(self.log_ns.size)
+
+
+ALL = frozenset({"*"})
+"""A selection of every field of a topic."""
+
+Selector = Callable[[str, str], "frozenset[str] | None"]
+"""(topic, msgtype) -> the field paths to decode (``ALL``: every field), or None to only count the
+topic's messages."""
+
+
+@dataclass
+class _Channel:
+    id: int
+    topic: str
+    msgtype: str
+    encoding: str
+    schema: Schema | None
+    fields: frozenset | None = None  # what to decode; None: count only
+    program: Program | None = None
+    stats: TopicStats | None = None
+
+
+class BagReader:
+    """Reads one bag's files in order, yielding ``Batch`` es of the selected topics.
+
+    After (or during) iteration: ``topics`` (topic -> TopicStats of every topic), ``files``
+    (a FileStatus per file read so far), ``bytes_read`` (payload bytes read from the files).
+    """
+
+    def __init__(self, bag: Bag, select: Selector):
+        self.bag = bag
+        self.select = select
+        self.topics: dict[str, TopicStats] = {}
+        self.files: list[FileStatus] = []
+        self.bytes_read = 0
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.files) and all(f.complete for f in self.files)
+
+    @property
+    def problems(self) -> list[str]:
+        return [f"{f.path}: {f.problem}" for f in self.files if f.problem]
+
+    def __iter__(self) -> Iterator[list[Batch]]:
+        """The batches of each chunk (a list, one Batch per selected topic present in the chunk)."""
+        for path in self.bag.files:
+            yield from _FileReader(self, path).chunks()
+
+    def channel_topic(self, topic: str, msgtype: str) -> TopicStats:
+        stats = self.topics.get(topic)
+        if stats is None:
+            stats = self.topics[topic] = TopicStats(topic, msgtype)
+        return stats
+
+
+class _Truncated(Exception):
+    def __init__(self, offset: int, what: str):
+        super().__init__(what)
+        self.offset = offset
+        self.what = what
+
+
+class _FileReader:
+    def __init__(self, bag_reader: BagReader, path: Path):
+        self.r = bag_reader
+        self.path = path
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, _Channel] = {}
+        self.status = FileStatus(path, path.stat().st_size)
+        bag_reader.files.append(self.status)
+        self.message_compressed = bag_reader.bag.compression == "message"
+        self._pending = bytearray()
+
+    # --- records ----------------------------------------------------------------------------------
+
+    def _open(self):
+        fh = self.path.open("rb")
+        if self.r.bag.compression == "file" or self.path.name.endswith(".zstd"):
+            import zstandard
+
+            return fh, zstandard.ZstdDecompressor().stream_reader(fh, read_across_frames=True), None
+        return fh, fh, self.status.size
+
+    def _records(self, stream, size: int | None) -> Iterator[tuple[int, bytes]]:
+        """(opcode, payload) of the records of interest; stops after the footer.
+
+        Raises _Truncated where the file stops making sense."""
+        head = _read_exact(stream, len(MAGIC))
+        if not head:
+            raise BagError(self.path, "empty file (0 bytes), not a bag")
+        if head != MAGIC:
+            raise BagError(self.path, "not an MCAP file (it does not start with the MCAP magic bytes)")
+        pos = len(MAGIC)
+        wanted = (Opcode.CHUNK, Opcode.MESSAGE_INDEX, Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.FOOTER)
+        while True:
+            self.status.intact_bytes = pos
+            head = _read_exact(stream, _HEAD.size)
+            if len(head) < _HEAD.size:
+                raise _Truncated(pos, "ends without the MCAP footer" if not head else "ends inside a record header")
+            op, length = _HEAD.unpack(head)
+            name = _opcode_name(op)
+            if size is not None and length > size - pos - _HEAD.size:
+                raise _Truncated(pos, f"ends inside a {name} record ({size - pos - _HEAD.size} of its {length} bytes present)")
+            if op in wanted:
+                payload = _read_exact(stream, length)
+                if len(payload) < length:
+                    raise _Truncated(pos, f"ends inside a {name} record ({len(payload)} of its {length} bytes present)")
+            else:
+                payload = b""
+                _skip(stream, length)
+            pos += _HEAD.size + length
+            yield op, payload
+            if op == Opcode.FOOTER:
+                self.status.intact_bytes = pos
+                tail = _read_exact(stream, len(MAGIC))
+                if tail != MAGIC:
+                    raise _Truncated(pos, "ends without the closing MCAP magic bytes")
+                self.status.intact_bytes = pos + len(MAGIC)
+                self.status.complete = True
+                return
+
+    def chunks(self) -> Iterator[list[Batch]]:
+        """The batches of each chunk (and of each run of messages written outside chunks).
+
+        A chunk is decoded once the message index records that follow it are read: they give the
+        offset of every message in the chunk, so the records need not be walked one by one."""
+        fh, stream, size = self._open()
+        chunk: bytes | None = None
+        index: list[bytes] = []
+        try:
+            for op, payload in self._records(stream, size):
+                if op == Opcode.MESSAGE_INDEX:
+                    index.append(payload)
+                    continue
+                if chunk is not None:
+                    yield from self._chunk(chunk, index)
+                    chunk, index = None, []
+                if op == Opcode.CHUNK:
+                    yield from self._flush_pending()
+                    chunk = payload
+                elif op == Opcode.MESSAGE:
+                    self._pending += _HEAD.pack(op, len(payload)) + payload
+                    if len(self._pending) >= PENDING_TOP_LEVEL_BYTES:
+                        yield from self._flush_pending()
+                elif op == Opcode.SCHEMA:
+                    self._schema(payload)
+                elif op == Opcode.CHANNEL:
+                    self._channel(payload)
+            if chunk is not None:
+                yield from self._chunk(chunk, index)
+            yield from self._flush_pending()
+        except _Truncated as exc:
+            if chunk is not None:  # complete, only (some of) its index is missing
+                yield from self._chunk(chunk, index)
+            yield from self._flush_pending()
+            st = self.status
+            st.problem = (f"cut short: {exc.what}; read up to byte {st.intact_bytes} of {st.size} "
+                          f"({st.chunks} intact chunk(s), {st.messages} messages); no summary")
+        except (McapError, struct.error, UnicodeDecodeError) as exc:
+            yield from self._flush_pending()
+            self.status.problem = f"corrupt after byte {self.status.intact_bytes}: {exc}"
+        except OSError as exc:
+            raise BagError(self.path, f"cannot read: {exc.strerror or exc}") from None
+        finally:
+            fh.close()
+
+    def _flush_pending(self) -> Iterator[list[Batch]]:
+        if self._pending:
+            data, self._pending = bytes(self._pending), bytearray()
+            yield from self._messages(data)
+
+    # --- chunks -----------------------------------------------------------------------------------
+
+    def _chunk(self, payload: bytes, index: list[bytes]) -> Iterator[list[Batch]]:
+        chunk = Chunk.read(ReadDataStream(io.BytesIO(payload)))
+        data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
+        if len(data) != chunk.uncompressed_size:
+            raise McapError(f"chunk of {len(data)} bytes, {chunk.uncompressed_size} declared")
+        if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+            raise McapError("chunk CRC mismatch")
+        self.status.chunks += 1
+        self.r.bytes_read += len(payload)
+        yield from self._messages(data, index)
+
+    def _messages(self, data: bytes, index: list[bytes] = ()) -> Iterator[list[Batch]]:
+        """The batches of the selected topics in ``data`` (a chunk's records).
+
+        Messages listed by the chunk's message ``index`` records are located with numpy; whatever
+        the index does not cover (schema and channel records, messages of an index cut off) is
+        walked record by record."""
+        raw = np.frombuffer(data, dtype=np.uint8)
+        offsets, cid_arr = _indexed(raw, index)
+        start_arr = offsets + _HEAD.size + _MESSAGE_HEAD_SIZE
+        len_arr = _gather(raw, offsets + 1, "<u8").astype(np.int64) - _MESSAGE_HEAD_SIZE
+        time_arr = _gather(raw, offsets + _HEAD.size + 6, "<u8").astype(np.int64)
+        ends = start_arr + len_arr
+        gaps_from = np.r_[0, ends]
+        gaps_to = np.r_[offsets, len(data)]
+        cids: list[int] = []
+        starts: list[int] = []
+        lengths: list[int] = []
+        times: list[int] = []
+        for lo, hi in zip(gaps_from[gaps_from < gaps_to].tolist(), gaps_to[gaps_from < gaps_to].tolist()):
+            self._walk(data, lo, hi, cids, starts, lengths, times)
+        if cids:
+            cid_arr = np.r_[cid_arr, np.array(cids, dtype=np.int64)]
+            start_arr = np.r_[start_arr, np.array(starts, dtype=np.int64)]
+            len_arr = np.r_[len_arr, np.array(lengths, dtype=np.int64)]
+            time_arr = np.r_[time_arr, np.array(times, dtype=np.int64)]
+            order = np.argsort(start_arr, kind="stable")
+            cid_arr, start_arr, len_arr, time_arr = cid_arr[order], start_arr[order], len_arr[order], time_arr[order]
+        if not cid_arr.size:
+            return
+        self.status.messages += cid_arr.size
+        batches: list[Batch] = []
+        order = np.argsort(cid_arr, kind="stable")
+        bounds = np.flatnonzero(np.diff(cid_arr[order])) + 1
+        for sel in np.split(order, bounds):
+            cid = int(cid_arr[sel[0]])
+            ch = self.channels.get(cid)
+            if ch is None:
+                raise McapError(f"message on channel {cid}, which no channel record defines")
+            t = time_arr[sel]
+            ch.stats.add(int(sel.size), int(t.min()), int(t.max()))
+            if ch.fields is None:
+                continue
+            buf, s, n = data, start_arr[sel], len_arr[sel]
+            if self.message_compressed:
+                buf, s, n = _decompress_messages(data, s, n)
+            try:
+                columns = ch.program.decode(buf, s, n, ch.fields)
+            except (DecodeError, Unsupported) as exc:
+                raise BagError(self.path, f"topic {ch.topic} ({ch.msgtype}): cannot decode: {exc}") from None
+            batches.append(Batch(ch.topic, ch.msgtype, t, columns))
+        if batches:
+            yield batches
+
+    def _walk(self, data: bytes, pos: int, end: int, cids: list, starts: list, lengths: list, times: list) -> None:
+        """Records of ``data[pos:end]`` one by one: register schemas and channels, list messages."""
+        unpack_head, unpack_msg = _HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+        while pos < end:
+            if end - pos < _HEAD.size:
+                raise McapError("chunk ends inside a record header")
+            op, length = unpack_head(data, pos)
+            body = pos + _HEAD.size
+            if body + length > end:
+                raise McapError("chunk ends inside a record")
+            if op == Opcode.MESSAGE:
+                if length < _MESSAGE_HEAD_SIZE:
+                    raise McapError("message record shorter than its header")
+                cid, _, log_time, _ = unpack_msg(data, body)
+                cids.append(cid)
+                starts.append(body + _MESSAGE_HEAD_SIZE)
+                lengths.append(length - _MESSAGE_HEAD_SIZE)
+                times.append(log_time)
+            elif op == Opcode.SCHEMA:
+                self._schema(data[body:body + length])
+            elif op == Opcode.CHANNEL:
+                self._channel(data[body:body + length])
+            pos = body + length
+
+    # --- schemas and channels ---------------------------------------------------------------------
+
+    def _schema(self, payload: bytes) -> None:
+        schema = Schema.read(ReadDataStream(io.BytesIO(payload)))
+        self.schemas[schema.id] = schema
+
+    def _channel(self, payload: bytes) -> None:
+        rec = Channel.read(ReadDataStream(io.BytesIO(payload)))
+        if rec.id in self.channels:
+            return
+        schema = self.schemas.get(rec.schema_id)
+        msgtype = schema.name if schema is not None else _type_from_metadata(self.r.bag, rec.topic) or "?"
+        msgtype = _normalise_type(msgtype)
+        if not (schema is not None and schema.data) and msgtype not in jazzy_fielddefs():
+            raise BagError(self.path, f"topic {rec.topic}: unknown message type {msgtype} (no definition in the "
+                                      "bag and not a ROS 2 Jazzy type)")
+        ch = _Channel(rec.id, rec.topic, msgtype, rec.message_encoding, schema)
+        ch.stats = self.r.channel_topic(rec.topic, msgtype)
+        ch.fields = self.r.select(rec.topic, msgtype)
+        if ch.fields is not None:
+            if rec.message_encoding != "cdr":
+                raise BagError(self.path, f"topic {rec.topic}: message encoding {rec.message_encoding!r}, "
+                                          "only cdr is supported")
+            ch.program = program_for(msgtype, schema, self.path, rec.topic)
+        self.channels[rec.id] = ch
+
+
+def _type_from_metadata(bag: Bag, topic: str) -> str | None:
+    for entry in (bag.metadata or {}).get("topics_with_message_count") or []:
+        meta = entry.get("topic_metadata") or {}
+        if meta.get("name") == topic:
+            return meta.get("type")
+    return None
+
+
+def _normalise_type(name: str) -> str:
+    """'pkg/Type' -> 'pkg/msg/Type' (rosbags' and rosidl's full names)."""
+    parts = name.split("/")
+    if len(parts) == 2:
+        return f"{parts[0]}/msg/{parts[1]}"
+    return name
+
+
+# --- message definitions ------------------------------------------------------------------------
+
+_PROGRAMS: dict[tuple, Program] = {}
+_JAZZY = None
+
+
+def jazzy_fielddefs() -> dict:
+    """Field definitions of the ROS 2 Jazzy standard types (rosbags' typestore), loaded once."""
+    global _JAZZY
+    if _JAZZY is None:
+        _JAZZY = get_typestore(Stores.ROS2_JAZZY)
+    return _JAZZY.fielddefs
+
+
+def program_for(msgtype: str, schema: Schema | None, path: Path, topic: str) -> Program:
+    """The decoder of ``msgtype`` from its schema (cached by the definition's text)."""
+    data = schema.data if schema is not None else b""
+    key = (msgtype, schema.encoding if schema is not None else "", hashlib.sha1(data).hexdigest())
+    program = _PROGRAMS.get(key)
+    if program is not None:
+        return program
+    types: dict = {}
+    if data:
+        try:
+            text = data.decode()
+            if schema.encoding == "ros2msg":
+                types = get_types_from_msg(text, msgtype)
+            elif schema.encoding == "ros2idl":
+                types = {}
+                if text.startswith(IDL_SEPARATOR + "IDL: "):
+                    for part in text.split(IDL_SEPARATOR)[1:]:
+                        types.update(get_types_from_idl(part.split("\n", 1)[1]))
+                else:
+                    types = get_types_from_idl(text)
+            else:
+                raise BagError(path, f"topic {topic}: schema encoding {schema.encoding!r} of {msgtype} is not "
+                                     "ros2msg or ros2idl")
+        except BagError:
+            raise
+        except Exception as exc:  # rosbags' parsers raise their own error types
+            raise BagError(path, f"topic {topic}: the bag's definition of {msgtype} does not parse: {exc}") from None
+    fielddefs = dict(jazzy_fielddefs())
+    fielddefs.update(types)
+    if msgtype not in fielddefs:
+        raise BagError(path, f"topic {topic}: unknown message type {msgtype} (no definition in the bag and "
+                             "not a ROS 2 Jazzy type)")
+    deserialize = _fallback_deserializer(msgtype, types)
+    try:
+        program = Program(msgtype, fielddefs, deserialize)
+    except Unsupported as exc:
+        raise BagError(path, f"topic {topic}: unknown message type: {exc}") from None
+    _PROGRAMS[key] = program
+    return program
+
+
+def _fallback_deserializer(msgtype: str, types: dict):
+    """bytes -> message of rosbags' per-message deserialiser; its typestore is built on first use."""
+    state: dict = {}
+
+    def deserialize(raw: bytes):
+        store = state.get("store")
+        if store is None:
+            store = state["store"] = get_typestore(Stores.ROS2_JAZZY)
+            if types:
+                store.register(types)
+        return store.deserialize_cdr(raw, msgtype)
+
+    return deserialize
+
+
+# --- helpers ------------------------------------------------------------------------------------
+
+def _indexed(raw: np.ndarray, index: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets (sorted) and channel ids of the message records that a chunk's message index
+    records list and that really are there; empty arrays when the index is absent or wrong."""
+    none = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    if not index:
+        return none
+    offs, cids = [], []
+    for payload in index:
+        if len(payload) < 6:
+            return none
+        cid, n_bytes = struct.unpack_from("<HI", payload, 0)
+        if n_bytes % 16 or 6 + n_bytes > len(payload):
+            return none
+        entries = np.frombuffer(payload, dtype="<u8", count=n_bytes // 8, offset=6).reshape(-1, 2)
+        offs.append(entries[:, 1].astype(np.int64))
+        cids.append(np.full(entries.shape[0], cid, dtype=np.int64))
+    offsets = np.concatenate(offs)
+    cid_arr = np.concatenate(cids)
+    order = np.argsort(offsets, kind="stable")
+    offsets, cid_arr = offsets[order], cid_arr[order]
+    size = raw.size
+    if offsets.size == 0:
+        return none
+    head = _HEAD.size + _MESSAGE_HEAD_SIZE
+    if offsets[0] < 0 or offsets[-1] + head > size:
+        return none
+    lengths = _gather(raw, offsets + 1, "<u8").astype(np.int64)
+    ends = offsets + _HEAD.size + lengths
+    ok = ((raw[offsets] == Opcode.MESSAGE) & (lengths >= _MESSAGE_HEAD_SIZE) & (ends <= size)
+          & (_gather(raw, offsets + _HEAD.size, "<u2").astype(np.int64) == cid_arr))
+    ok[:-1] &= ends[:-1] <= offsets[1:]
+    if not ok.all():
+        return none
+    return offsets, cid_arr
+
+
+def _gather(raw: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
+    """Values of ``dtype`` at byte offsets ``at`` of ``raw``."""
+    dt = np.dtype(dtype)
+    if at.size == 0:
+        return np.zeros(0, dtype=dt)
+    return np.ascontiguousarray(raw[at[:, None] + np.arange(dt.itemsize)]).view(dt)[:, 0]
+
+
+def _read_exact(stream, n: int) -> bytes:
+    if n == 0:
+        return b""
+    data = stream.read(n)
+    if len(data) == n or not data:
+        return data
+    parts = [data]
+    got = len(data)
+    while got < n:
+        more = stream.read(n - got)
+        if not more:
+            break
+        parts.append(more)
+        got += len(more)
+    return b"".join(parts)
+
+
+def _skip(stream, n: int) -> None:
+    try:
+        if stream.seekable():
+            stream.seek(n, os.SEEK_CUR)
+            return
+    except (AttributeError, OSError):
+        pass
+    while n > 0:
+        step = stream.read(min(n, 1 << 20))
+        if not step:
+            return
+        n -= len(step)
+
+
+def _opcode_name(op: int) -> str:
+    try:
+        return Opcode(op).name.lower().replace("_", " ")
+    except ValueError:
+        return f"unknown (opcode {op:#x})"
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "":
+        return data
+    if compression == "zstd":
+        import zstandard
+
+        try:
+            return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        except zstandard.ZstdError as exc:
+            raise McapError(f"zstd chunk does not decompress: {exc}") from None
+    if compression == "lz4":
+        import lz4.frame
+
+        try:
+            return lz4.frame.decompress(data)
+        except RuntimeError as exc:
+            raise McapError(f"lz4 chunk does not decompress: {exc}") from None
+    raise McapError(f"unsupported chunk compression {compression!r}")
+
+
+def _decompress_messages(data: bytes, starts: np.ndarray, lengths: np.ndarray):
+    """rosbag2 per-message zstd compression: the decompressed messages packed into one buffer."""
+    import zstandard
+
+    d = zstandard.ZstdDecompressor()
+    parts = [d.decompress(data[s:s + n]) for s, n in zip(starts.tolist(), lengths.tolist())]
+    sizes = np.array([len(p) for p in parts], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    return b"".join(parts), offsets, sizes

@@ -1,0 +1,293 @@
+"""Figures of a sweep, from its cell table: the paper's figures 1-10, the full atlas, example trajectories.
+
+Every figure is a PNG (matplotlib, Agg backend) with labelled axes and units and a title naming the
+method, the task and the depth mode. Rendering jobs are independent top-level calls (``render``), so
+the report can spread them over a process pool; each returns the paths it wrote.
+
+- Paper figures 1-6 (``paper-fig<N>.png``): 3-D surfaces of a cell mean over task value and noise,
+  true depth, one panel per method. Pixel errors are drawn as log10 (they span 0.1 to 10^4 px).
+- Paper figures 7-10: noise-free cell means over the task value, one line per depth mode.
+- Atlas (``atlas/<task>/<method>/<metric>-<depth>.png``): every metric x task x method x depth mode,
+  cell means over the task value, one line per noise level, a band of +-1 standard deviation.
+- Trajectories (``trajectories/*.png``): feature paths in the image and the camera path in 3-D of
+  one episode, re-simulated from its seed (the re-run's metrics are checked against the stored row).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from vs_core.engine import METRICS
+from vs_core.tasks import TASKS
+
+from vs_orchestrator.tables import LABELS, UNITS, metric_label
+
+NAMES = {"ibvs": "IBVS", "2.5d": "2.5D", "kd": "KD", "pcsh": "PC&SH"}
+DEPTH_STYLE = {"true": ("tab:blue", "-"), "goal": ("tab:orange", "--"), "initial": ("tab:green", ":")}
+LOG_METRICS = ("final_error_px", "final_error_true_px", "max_feature_excursion_px")
+DPI = 90
+
+
+@dataclass(frozen=True)
+class Figure:
+    """A written PNG: path relative to the report directory, and its caption."""
+
+    path: str
+    caption: str
+
+
+@dataclass(frozen=True)
+class PaperFigure:
+    id: str
+    kind: str  # "surface" or "depth"
+    task: str
+    metric: str
+    caption: str
+    methods: tuple[str, ...] | None = None  # None: every method of the sweep
+
+
+PAPER_FIGURES = (
+    PaperFigure("paper-fig1", "surface", "t1", "max_camera_excursion_m",
+                "Figure 1: mean max camera translation over rotation about the optical axis and noise (true depth)."),
+    PaperFigure("paper-fig1-error", "surface", "t1", "final_error_px",
+                "Figure 1, remaining error (section 7.1: 'closely mirrored'): mean remaining pixel error, t1."),
+    PaperFigure("paper-fig2", "surface", "t2", "iterations",
+                "Figure 2: mean iterations over translation along the optical axis and noise (true depth)."),
+    PaperFigure("paper-fig3", "surface", "t3", "final_error_px",
+                "Figure 3: mean remaining pixel error over rotation about the camera's y axis and noise."),
+    PaperFigure("paper-fig4", "surface", "t3", "iterations",
+                "Figure 4: mean iterations over rotation about the camera's y axis and noise."),
+    PaperFigure("paper-fig5", "surface", "t4", "final_error_px",
+                "Figure 5: mean remaining pixel error over rotation of the target and noise."),
+    PaperFigure("paper-fig6", "surface", "t4", "iterations",
+                "Figure 6: mean iterations over rotation of the target and noise."),
+    PaperFigure("paper-fig7", "depth", "t1", "max_camera_excursion_m",
+                "Figure 7: IBVS on the optical-axis rotation with the three depth modes (noise-free).", ("ibvs",)),
+    PaperFigure("paper-fig8", "depth", "t2", "iterations",
+                "Figure 8: iterations on the optical-axis translation with the three depth modes (noise-free)."),
+    PaperFigure("paper-fig9", "depth", "t3", "final_error_px",
+                "Figure 9: remaining pixel error (log scale) on the y-axis rotation, three depth modes (noise-free)."),
+    PaperFigure("paper-fig10", "depth", "t4", "final_error_px",
+                "Figure 10: remaining pixel error (log scale) on the target rotation, three depth modes (noise-free)."),
+)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def task_axis(task: str) -> str:
+    t = TASKS[task]
+    return f"{task}: {t.description} [{t.unit}]"
+
+
+def _title(method: str, task: str, depth: str | None) -> str:
+    where = f", depth {depth}" if depth else ""
+    return f"{NAMES.get(method, method)} - {task} ({TASKS[task].description}){where}"
+
+
+def _select(cells: pd.DataFrame, **where) -> pd.DataFrame:
+    mask = np.ones(len(cells), dtype=bool)
+    for k, v in where.items():
+        mask &= (cells[k] == v).to_numpy()
+    return cells[mask]
+
+
+def _not_run(ax, text: str) -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="grey")
+
+
+def render_paper_figure(spec: PaperFigure, cells: pd.DataFrame, methods: tuple[str, ...], out: Path) -> list[Figure]:
+    plt = _plt()
+    methods = spec.methods or methods
+    n = len(methods)
+    cols = 1 if n == 1 else 2
+    rows = -(-n // cols)
+    log = spec.metric in LOG_METRICS
+    if spec.kind == "surface":
+        fig = plt.figure(figsize=(6.2 * cols, 4.8 * rows), dpi=DPI)
+        for k, m in enumerate(methods):
+            ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
+            sel = _select(cells, method=m, task=spec.task, depth_mode="true")
+            ax.set_title(_title(m, spec.task, "true"), fontsize=9)
+            ax.set_xlabel(f"{spec.task} value [{TASKS[spec.task].unit}]", fontsize=8)
+            ax.set_ylabel("noise std [px]", fontsize=8)
+            ax.set_zlabel(("log10 " if log else "") + metric_label(spec.metric), fontsize=8)
+            if sel.empty:
+                _not_run(ax, "not run")
+                continue
+            z = sel.pivot(index="noise_px", columns="value", values=f"{spec.metric}_mean").sort_index().sort_index(axis=1)
+            Z = np.log10(np.maximum(z.to_numpy(), 1e-3)) if log else z.to_numpy()
+            X, Y = np.meshgrid(z.columns.to_numpy(dtype=float), z.index.to_numpy(dtype=float))
+            if Z.shape[0] >= 2 and Z.shape[1] >= 2:
+                ax.plot_surface(X, Y, Z, cmap="viridis", edgecolor="k", linewidth=0.2, alpha=0.9)
+            else:
+                for i in range(Z.shape[0]):
+                    ax.plot(X[i], Y[i], Z[i], marker="o")
+            ax.tick_params(labelsize=7)
+    else:
+        panels = [(m, spec.metric) for m in methods]
+        if spec.methods == ("ibvs",):
+            panels = [("ibvs", spec.metric), ("ibvs", "iterations")]
+            cols, rows = 2, 1
+        fig, axes = plt.subplots(rows, cols, figsize=(6.0 * cols, 4.0 * rows), dpi=DPI, squeeze=False)
+        for ax, (m, metric) in zip(axes.flat, panels):
+            ax.set_title(_title(m, spec.task, None) + ", noise-free", fontsize=9)
+            ax.set_xlabel(task_axis(spec.task), fontsize=8)
+            ax.set_ylabel(metric_label(metric), fontsize=8)
+            sel = _select(cells, method=m, task=spec.task, noise_px=0.0)
+            if sel.empty:
+                _not_run(ax, "not run")
+                continue
+            for depth, g in sel.groupby("depth_mode", sort=False):
+                g = g.sort_values("value")
+                color, style = DEPTH_STYLE.get(depth, ("k", "-"))
+                ax.plot(g["value"], g[f"{metric}_mean"], style, color=color, marker="o", ms=3, label=f"{depth} depth")
+            if metric in LOG_METRICS:
+                ax.set_yscale("log")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8)
+        for ax in axes.flat[len(panels):]:
+            ax.set_visible(False)
+    fig.suptitle(spec.caption, fontsize=10)
+    fig.tight_layout()
+    path = out / f"{spec.id}.png"
+    fig.savefig(path)
+    plt.close(fig)
+    return [Figure(path.name, spec.caption)]
+
+
+def atlas_path(task: str, method: str, metric: str, depth: str) -> str:
+    return f"atlas/{task}/{method}/{metric}-{depth}.png"
+
+
+def render_atlas(task: str, method: str, cells: pd.DataFrame, out: Path) -> list[Figure]:
+    """Every metric x depth mode of one (task, method): cell means over the task value per noise level."""
+    plt = _plt()
+    figures = []
+    cmap = plt.get_cmap("plasma")
+    for depth, g in cells.groupby("depth_mode", sort=False):
+        noises = sorted(g["noise_px"].unique())
+        for metric in METRICS:
+            fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=DPI)
+            for k, noise in enumerate(noises):
+                h = g[g["noise_px"] == noise].sort_values("value")
+                color = cmap(0.85 * k / max(1, len(noises) - 1))
+                mean, std = h[f"{metric}_mean"].to_numpy(), h[f"{metric}_std"].to_numpy()
+                ax.plot(h["value"], mean, marker="o", ms=3, color=color, label=f"noise {noise:g} px")
+                if np.isfinite(std).any():
+                    ax.fill_between(h["value"], mean - np.nan_to_num(std), mean + np.nan_to_num(std), color=color,
+                                    alpha=0.12, linewidth=0)
+            positive = g[f"{metric}_mean"].to_numpy()
+            positive = positive[np.isfinite(positive) & (positive > 0)]
+            if metric in LOG_METRICS and positive.size and positive.max() / positive.min() > 100:
+                ax.set_yscale("log")
+            ax.set_xlabel(task_axis(task))
+            ax.set_ylabel(metric_label(metric))
+            ax.set_title(f"{LABELS[metric]}: {_title(method, task, depth)}", fontsize=9)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8)
+            fig.subplots_adjust(left=0.13, right=0.97, bottom=0.12, top=0.92)  # fixed: tight_layout costs 40 %
+            rel = atlas_path(task, method, metric, depth)
+            (out / rel).parent.mkdir(parents=True, exist_ok=True)
+            fig.savefig(out / rel)
+            plt.close(fig)
+            figures.append(Figure(rel, f"{LABELS[metric]} [{UNITS[metric]}], {NAMES.get(method, method)}, {task}, "
+                                       f"depth {depth}"))
+    return figures
+
+
+def trajectory_name(method: str, task: str, value: float, noise: float, depth: str, trial: int) -> str:
+    return f"trajectories/{method}-{task}-{value:g}-n{noise:g}-{depth}-{trial}.png"
+
+
+def render_trajectory(episode, base_seed: int, scene, criteria, interaction: str, gains_path, stored: dict | None,
+                      why: str, out: Path) -> list[Figure]:
+    """Re-simulate ``episode`` with its trajectory and draw its feature and camera paths."""
+    from vs_orchestrator import batch
+
+    results = batch.run_group([episode], base_seed, scene, criteria, interaction, gains_path, record=True)
+    row = batch.row(episode, base_seed, results, 0)
+    same = stored is None or all(row[k] == stored[k] for k in (*METRICS, "halt_reason"))
+    if not same:
+        raise RuntimeError(f"re-simulated {episode} differs from its stored row: {row} vs {stored}")
+    tr = results.trajectory
+    k_end = row["iterations"]
+    feats = tr.features_true[: k_end + 1, 0]
+    meas = tr.features_measured[: k_end + 1, 0]
+    cams = tr.poses[: k_end + 1, 0, :3, 3]
+    plt = _plt()
+    fig = plt.figure(figsize=(12, 5), dpi=DPI)
+    ax = fig.add_subplot(1, 2, 1)
+    goal = scene.goal_features
+    for i in range(feats.shape[1]):
+        line, = ax.plot(feats[:, i, 0], feats[:, i, 1], lw=1.2, label=f"point {i}")
+        if episode.noise_px > 0:
+            ax.plot(meas[:, i, 0], meas[:, i, 1], ".", ms=1.5, color=line.get_color(), alpha=0.4)
+        ax.plot(*feats[0, i], "o", color=line.get_color())
+        ax.plot(*feats[-1, i], "s", color=line.get_color(), mfc="none")
+    ax.plot(goal[:, 0], goal[:, 1], "kx", ms=8, label="goal")
+    ax.set_xlabel("u [px] (from the principal point)")
+    ax.set_ylabel("v [px]")
+    ax.invert_yaxis()
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title("feature paths in the image (o start, square end, x goal)", fontsize=9)
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    ax3.plot(cams[:, 0], cams[:, 1], cams[:, 2], lw=1.5, color="tab:red", label="camera centre")
+    ax3.scatter(*cams[0], color="tab:red", marker="o", label="start")
+    ax3.scatter(0, 0, 0, color="k", marker="x", label="goal")
+    sq = np.vstack([scene.target_points, scene.target_points[:1]])
+    ax3.plot(sq[:, 0], sq[:, 1], sq[:, 2], color="k", lw=2, label="target")
+    ax3.set_xlabel("x [m]")
+    ax3.set_ylabel("y [m]")
+    ax3.set_zlabel("z [m] (goal optical axis)")
+    ax3.legend(fontsize=7)
+    ax3.set_title("camera path in the goal frame", fontsize=9)
+    unit = TASKS[episode.task].unit
+    title = (f"{NAMES.get(episode.method, episode.method)} - {episode.task} = {episode.value:g} {unit}, noise "
+             f"{episode.noise_px:g} px, depth {episode.depth_mode}, trial {episode.trial}: {row['halt_reason']} after "
+             f"{k_end} iterations, error {row['final_error_px']:.3g} px, max translation "
+             f"{row['max_camera_excursion_m']:.3g} m")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    rel = trajectory_name(episode.method, episode.task, episode.value, episode.noise_px, episode.depth_mode,
+                          episode.trial)
+    (out / rel).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / rel)
+    plt.close(fig)
+    return [Figure(rel, f"{why}. {title}.")]
+
+
+def render(job: tuple) -> list[Figure]:
+    """Run one rendering job ``(function name, args...)``; top-level for process pools."""
+    name, *args = job
+    return {"paper": render_paper_figure, "atlas": render_atlas, "trajectory": render_trajectory}[name](*args)
+
+
+def examples(results: pd.DataFrame, methods, tasks) -> list[tuple[dict, str]]:
+    """Episodes worth a trajectory figure, as (stored row, why): IBVS at 170 deg on t1 (noise-free,
+    true depth) and, per method and task, the smallest task value whose noise-free true-depth
+    episode does not succeed."""
+    picks: list[tuple[dict, str]] = []
+    base = results[(results["noise_px"] == 0.0) & (results["depth_mode"] == "true")]
+    ibvs170 = base[(base["method"] == "ibvs") & (base["task"] == "t1") & np.isclose(base["value"], 170.0)]
+    if len(ibvs170):
+        picks.append((ibvs170.iloc[0].to_dict(), "IBVS at 170 deg about the optical axis: the camera retreat"))
+    for m in methods:
+        for t in tasks:
+            g = base[(base["method"] == m) & (base["task"] == t) & (base["halt_reason"] != "success")]
+            if len(g):
+                r = g.sort_values("value").iloc[0].to_dict()
+                picks.append((r, f"First noise-free failure of {NAMES.get(m, m)} on {t} ({r['halt_reason']})"))
+    return picks

@@ -1,0 +1,405 @@
+"""The report of a sweep directory: set-up, section 7's claims judged on our data, ablations, figures.
+
+``build(DIR)`` reads what ``vs-orchestrate sweep`` stored in DIR (``config.yaml``, ``results.parquet``
+or ``results.csv``, ``versions.json``, ``gains.yaml``, ``parts/runs.jsonl``), and writes, all generated:
+
+- ``DIR/report.md`` and ``DIR/report.html`` (the same document; the HTML shows the figures);
+- ``DIR/atlas.md`` and ``DIR/atlas.html``, every metric x task x method x depth mode;
+- ``DIR/figures/`` (the PNGs, rebuilt from scratch each time), ``DIR/cells.{parquet,csv}``.
+
+Ablations: the config's ``ablations`` are variants of the sweep (interaction matrix, scene, trials)
+run on the (method, task) cells of the claims that do not fully reproduce, each into
+``DIR/ablations/<name>/`` (a resumable sweep of its own); the report evaluates those claims again
+on each variant's data and says which modelling choice the verdict depends on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+
+from vs_core import gains as gains_mod
+from vs_core.gains import DOFS
+from vs_core.tasks import TASKS
+
+from vs_orchestrator import claims, figures, sweep, tables
+from vs_orchestrator.config import Episode, SweepConfig, load
+from vs_orchestrator.document import Bullets, Heading, Image, Para, Table, linked_paths, to_html, to_markdown
+
+REPORT, ATLAS, FIGURES, ABLATIONS = "report", "atlas", "figures", "ablations"
+ABLATION_INFO = "ablation.json"
+FAILURE_REASONS = ("diverged_retreat", "diverged_depth", "diverged_fov", "singular_jacobian", "homography_failed",
+                   "no_valid_decomposition", "node_died")
+
+
+@dataclasses.dataclass(frozen=True)
+class AblationResult:
+    name: str
+    description: str
+    change: str
+    pairs: tuple[tuple[str, str], ...]
+    episodes: int
+    findings: dict[str, claims.Finding]  # claim id -> finding on the variant's data
+
+
+def failing_pairs(cfg: SweepConfig, findings: list[claims.Finding]) -> list[tuple[str, str]]:
+    """(method, task) cells of the claims that are ``partly`` or ``not reproduced``, in grid order."""
+    wanted = {(m, f.claim.task) for f in findings if f.verdict in ("partly", "not reproduced") for m in f.claim.methods}
+    return [(m, t) for m in cfg.methods for t in cfg.tasks if (m, t) in wanted]
+
+
+def write_tables(out: Path, results: pd.DataFrame) -> pd.DataFrame:
+    """results.{parquet,csv} and cells.{parquet,csv} of a sweep directory; returns the cell table."""
+    tables.write_table(results, out, tables.RESULTS)
+    cells = tables.cell_table(results)
+    tables.write_table(cells, out, tables.CELLS)
+    return cells
+
+
+def ablate(out: Path, cfg: SweepConfig, findings: list[claims.Finding], *, workers=None, scheduler=None,
+                  progress=None, log: Callable[[str], None] = print) -> None:
+    """Run every ablation of ``cfg`` on the cells of the failing claims into ``out/ablations/<name>``."""
+    pairs = failing_pairs(cfg, findings)
+    for a in cfg.ablations:
+        where = Path(out) / ABLATIONS / a.name
+        if not pairs:
+            shutil.rmtree(where, ignore_errors=True)
+            continue
+        acfg = cfg.ablation(a.name)
+        episodes = [e for e in acfg.episodes() if (e.method, e.task) in pairs]
+        where.mkdir(parents=True, exist_ok=True)
+        gains_path = write_uniform_gains(out, where, acfg.methods) if a.gains == "uniform" else None
+        kw = dict(episodes=episodes, workers=workers, scheduler=scheduler, progress=progress, gains_path=gains_path,
+                  log=log)
+        try:
+            run = sweep.run_sweep(acfg, where, **kw)
+        except sweep.PlanMismatch:
+            log(f"{where}: the failing claims changed; running this ablation afresh")
+            run = sweep.run_sweep(acfg, where, restart=True, **kw)
+        write_tables(where, run.results)
+        (where / "config.yaml").write_text(yaml.safe_dump(acfg.to_dict(), sort_keys=False))
+        info = {"name": a.name, "description": a.describe(cfg.scene), "change": a.change(cfg.scene) or a.describe(cfg.scene),
+                "pairs": [list(p) for p in pairs],
+                "episodes": len(episodes)}
+        (where / ABLATION_INFO).write_text(json.dumps(info, indent=2) + "\n")
+
+
+def write_uniform_gains(out: Path, where: Path, methods) -> str:
+    """``where/gains.yaml``: per method, the median of its calibrated gains (``out/gains.yaml``) on every DOF."""
+    source = Path(out) / "gains.yaml"
+    calibrated = yaml.safe_load((source if source.exists() else gains_mod.default_gains_path()).read_text())
+    table = {m: {d: float(np.median([calibrated[m][k] for k in DOFS])) for d in DOFS} for m in methods}
+    path = where / "gains.yaml"
+    path.write_text("# Uniform gains for an ablation, written by vs_orchestrator.report: per method, the median of\n"
+                    "# its six calibrated gains (the sweep's gains.yaml) on every DOF.\n" + yaml.safe_dump(table, sort_keys=False))
+    return str(path)
+
+
+def load_ablations(out: Path, cfg: SweepConfig, failing: list[claims.Finding]) -> list[AblationResult]:
+    """The stored ablation results of ``out``, with the failing claims evaluated on each."""
+    found = []
+    for a in cfg.ablations:
+        where = Path(out) / ABLATIONS / a.name
+        if not (where / ABLATION_INFO).exists():
+            continue
+        info = json.loads((where / ABLATION_INFO).read_text())
+        cells = tables.cell_table(tables.read_results(where))
+        evaluated = claims.evaluate(cells, [f.claim for f in failing])
+        found.append(AblationResult(a.name, info["description"], info["change"], tuple(tuple(p) for p in info["pairs"]),
+                                    info["episodes"], {f.claim.id: f for f in evaluated}))
+    return found
+
+
+def _figure_jobs(out: Path, cfg: SweepConfig, cells: pd.DataFrame, results: pd.DataFrame) -> list[tuple]:
+    fig_dir = out / FIGURES
+    jobs: list[tuple] = []
+    for spec in figures.PAPER_FIGURES:
+        if spec.task in cfg.tasks:
+            jobs.append(("paper", spec, cells[cells["task"] == spec.task], cfg.methods, fig_dir))
+    for t in cfg.tasks:
+        for m in cfg.methods:
+            sub = cells[(cells["task"] == t) & (cells["method"] == m)]
+            if len(sub):
+                jobs.append(("atlas", t, m, sub, fig_dir))
+    gains_path = out / "gains.yaml" if (out / "gains.yaml").exists() else None
+    for row, why in figures.examples(results, cfg.methods, cfg.tasks):
+        ep = Episode(row["method"], row["task"], float(row["value"]), float(row["noise_px"]), row["depth_mode"],
+                     int(row["trial"]))
+        jobs.append(("trajectory", ep, int(row["seed"]), cfg.scene, cfg.criteria, cfg.interaction, gains_path, row, why,
+                     fig_dir))
+    return jobs
+
+
+def render_figures(out: Path, jobs: list[tuple], workers: int, progress: bool | None) -> list[list[figures.Figure]]:
+    """Render ``jobs`` (``figures.render``), in order, on a process pool when ``workers`` > 1."""
+    fig_dir = out / FIGURES
+    shutil.rmtree(fig_dir, ignore_errors=True)
+    fig_dir.mkdir(parents=True)
+    bar = sweep.progress_bar(len(jobs), 0, progress, "figures")
+    done = []
+    with bar:
+        source = sweep.pool_map(figures.render, jobs, workers, ordered=True) if workers > 1 and len(jobs) > 1 \
+            else map(figures.render, jobs)
+        for figs in source:
+            done.append([dataclasses.replace(f, path=f"{FIGURES}/{f.path}") for f in figs])
+            bar.update(1)
+    return done
+
+
+# --- the document ----------------------------------------------------------------------------------
+
+def _fmt_values(values) -> str:
+    return ", ".join(f"{v:g}" for v in values)
+
+
+def _setup(out: Path, cfg: SweepConfig, results: pd.DataFrame) -> list:
+    s = cfg.scene
+    blocks = [Heading(2, "Set-up"), Heading(3, "Geometry and camera")]
+    blocks.append(Table(("quantity", "value"), (
+        ("focal length", f"{s.focal_px:g} px (7.8 mm over 10 um pixels in the paper)"),
+        ("image plane", "unbounded; features are floats relative to the principal point, never rounded"),
+        ("target", f"4 corners of a {s.target_size_m:g} m square, {s.focal_px * s.target_size_m / s.goal_depth_m:.1f} px "
+                   "wide in the goal image"),
+        ("goal", f"camera {s.goal_depth_m:g} m in front of the square, optical axis through its centre"),
+        ("goal features", "; ".join(f"({u:g}, {v:g})" for u, v in np.round(s.goal_features, 2)) + " px"),
+        ("interaction matrix", f"`{cfg.interaction}`"),
+    )))
+    blocks += [Heading(3, "Grid"), Table(("axis", "values"), (
+        ("methods", ", ".join(figures.NAMES.get(m, m) for m in cfg.methods)),
+        *((f"{t} ({TASKS[t].description}) [{TASKS[t].unit}]", _fmt_values(v)) for t, v in cfg.tasks.items()),
+        ("noise std [px]", _fmt_values(cfg.noise_px)),
+        ("trials", f"{cfg.trials} per noisy cell, 1 per noise-free cell (deterministic)"),
+        ("depth modes", ", ".join(cfg.depth_modes)),
+        ("episodes", f"{len(results)}"),
+    ))]
+    gains_file = out / "gains.yaml"
+    if gains_file.exists():
+        table = yaml.safe_load(gains_file.read_text())
+        rows = tuple((figures.NAMES.get(m, m), *(f"{table[m][d]:g}" for d in DOFS)) for m in cfg.methods if m in table)
+        blocks += [Heading(3, "Gains"),
+                   Para("Diagonal of Gamma per iteration, from the gains file used by the sweep ([gains.yaml](gains.yaml)): "
+                        "per DOF the smallest scalar gain that zeroes a lone error in that DOF in 30 iterations "
+                        "(Tx, Ty 0.1 m; Tz 0.5 m retreat; wx, wy 20 deg; wz 90 deg)."),
+                   Table(("method", *DOFS), rows)]
+    c = cfg.criteria
+    blocks += [Heading(3, "Halt criteria"), Bullets((
+        f"success: mean point error < {c.success_px:g} px (measured, noisy features)",
+        f"steady: max - min of the error over the last {c.steady_iterations + 1} measurements < {c.steady_px:g} px",
+        f"max_iterations: {cfg.max_iterations}",
+        f"diverged_retreat: camera more than {c.retreat_m:g} m from the goal; diverged_depth: a point at depth <= 0; "
+        f"diverged_fov: a feature beyond max({c.fov_px:g} px, its start distance) from the principal point",
+        "a law failure (singular Jacobian, no homography or valid decomposition) halts with its own reason",
+    ))]
+    blocks += [Heading(3, "Seeds"), Para(
+        f"Base seed {cfg.base_seed}. Each episode's noise stream is seeded by SHA-256 of (base seed, method, task, "
+        "value, noise, depth mode, trial) and drawn by a counter-based generator, so every row reproduces alone: "
+        "`vs-orchestrate episode --method M --task T --value V --noise N --depth D --seed S --trial K`.")]
+    versions = out / "versions.json"
+    if versions.exists():
+        v = json.loads(versions.read_text())
+        blocks += [Heading(3, "Versions"), Table(("component", "version"), tuple((k, str(x)) for k, x in v.items()))]
+    runs = sweep.Store(out).runs()
+    if runs:
+        blocks += [Heading(3, "Runs"), Table(("time", "episodes run", "wall time [s]", "executor", "chunk size", "finished"),
+                                             tuple((r["time"], str(r["episodes_run"]), f"{r['elapsed_s']:.1f}", r["executor"],
+                                                    str(r["chunk_size"]), "yes" if r["finished"] else "no (resumed later)")
+                                                   for r in runs))]
+    return blocks
+
+
+def _verdict_cell(f: claims.Finding) -> str:
+    return f.verdict + (" (incomplete)" if f.incomplete and f.verdict != "not run" else "")
+
+
+def _score(f: claims.Finding) -> tuple[int, int]:
+    """(checks that hold, checks that ran)."""
+    ran = [c.holds for c in f.checks if c.holds is not None]
+    return sum(ran), len(ran)
+
+
+def _why(f: claims.Finding, ablations: list[AblationResult]) -> str:
+    """What the ablations say about a claim that does not fully reproduce, in one sentence."""
+    ran = [(a, a.findings[f.claim.id]) for a in ablations
+           if f.claim.id in a.findings and a.findings[f.claim.id].verdict != "not run"]
+    if not ran:
+        return "no ablation ran on these cells"
+    held, total = _score(f)
+    repro = [a for a, g in ran if g.verdict == "reproduced"]
+    if repro:
+        return ("reproduces with " + " and with ".join(a.change for a in repro) +
+                ": the verdict depends on that modelling choice")
+    closer = [(a, g) for a, g in ran if _score(g)[0] * total > held * _score(g)[1]]
+    if closer:
+        return "closer with " + "; ".join(f"{a.change} ({_score(g)[0]} of {_score(g)[1]} checks hold, vs {held} of "
+                                          f"{total})" for a, g in closer)
+    return ("no ablation brings it closer: the difference lies elsewhere (" + ", ".join(f.claim.depends_on) + ")")
+
+
+def _claims_blocks(findings: list[claims.Finding], ablations: list[AblationResult]) -> list:
+    counts = {v: sum(f.verdict == v for f in findings) for v in claims.VERDICTS}
+    rows = []
+    for f in findings:
+        ab = "; ".join(f"{a.name}: {a.findings[f.claim.id].verdict}" for a in ablations if f.claim.id in a.findings)
+        rows.append((f.claim.id, f.claim.statement, f.measured, _verdict_cell(f), ", ".join(f.claim.depends_on),
+                     ab or "-"))
+    blocks = [Heading(2, "Claims of section 7"),
+              Para(f"{len(findings)} claims (paraphrased): {counts['reproduced']} reproduced, {counts['partly']} partly, "
+                   f"{counts['not reproduced']} not reproduced, {counts['not run']} not run. Each verdict is computed "
+                   "by `vs_orchestrator.claims` from the cell table; the checks behind it are under Claim details."),
+              Bullets(claims.READING),
+              Table(("claim", "what the paper says", "measured here", "verdict", "depends on", "ablations"), tuple(rows)),
+              Para("Modelling choices named in 'depends on':"),
+              Table(("choice", "as modelled here"), tuple((k, v) for k, v in claims.CHOICES.items()))]
+    return blocks
+
+
+def _ablation_blocks(cfg: SweepConfig, findings: list[claims.Finding], ablations: list[AblationResult]) -> list:
+    blocks = [Heading(2, "Ablations")]
+    failing = [f for f in findings if f.verdict in ("partly", "not reproduced")]
+    if not cfg.ablations:
+        return blocks + [Para("The config defines no ablations.")]
+    if not failing:
+        return blocks + [Para("Every claim that ran reproduces: no ablation was needed.")]
+    if not ablations:
+        return blocks + [Para("Not run yet: `vs-orchestrate report DIR --run-ablations` (or the sweep) runs them.")]
+    pairs = ablations[0].pairs
+    blocks.append(Para("The same cells as the claims that do not fully reproduce (" +
+                       ", ".join(f"{figures.NAMES.get(m, m)} {t}" for m, t in pairs) +
+                       "), all noise levels and depth modes, run again with one modelling choice changed; "
+                       "the gains stay those of the main sweep unless the change is the gains."))
+    blocks.append(Table(("ablation", "change", "episodes", "data"), tuple(
+        (a.name, a.description, str(a.episodes), f"[{ABLATIONS}/{a.name}/cells.csv]({ABLATIONS}/{a.name}/cells.csv)")
+        for a in ablations)))
+    rows = tuple((f.claim.id, f.verdict, *(a.findings[f.claim.id].verdict if f.claim.id in a.findings else "-"
+                                           for a in ablations), _why(f, ablations)) for f in failing)
+    blocks.append(Table(("claim", "main", *(a.name for a in ablations), "what the ablations say"), rows))
+    return blocks
+
+
+def _overview(results: pd.DataFrame) -> list:
+    rows = []
+    for (m, t, dm), g in results.groupby(["method", "task", "depth_mode"], sort=False):
+        h = g["halt_reason"]
+        ok = h == "success"
+        fail = h.isin(FAILURE_REASONS)
+        rows.append((figures.NAMES.get(m, m), t, dm, str(len(g)), f"{ok.mean():.0%}", f"{(h == 'steady').mean():.0%}",
+                     f"{(h == 'max_iterations').mean():.0%}", f"{fail.mean():.0%}",
+                     f"{g.loc[ok, 'iterations'].mean():.1f}" if ok.any() else "-",
+                     f"{g['final_error_px'].median():.3g}"))
+    return [Heading(2, "Overview"),
+            Para("Halt reasons per method, task and depth mode over all noise levels and task values "
+                 "(cell-level tables: [cells.csv](cells.csv), [cells.parquet](cells.parquet))."),
+            Table(("method", "task", "depth", "episodes", "success", "steady", "max iterations", "diverged or law failure",
+                   "mean iterations (successes)", "median remaining error [px]"), tuple(rows))]
+
+
+def _details(findings: list[claims.Finding], ablations: list[AblationResult]) -> list:
+    blocks = [Heading(2, "Claim details")]
+    for f in findings:
+        abl = [a for a in ablations if f.claim.id in a.findings]
+        header = ("check", "measured", "holds", *(f"{a.name}: measured, holds" for a in abl))
+        rows = []
+        for k, c in enumerate(f.checks):
+            extra = []
+            for a in abl:
+                ac = a.findings[f.claim.id].checks[k]
+                extra.append(f"{ac.measured} ({_holds(ac.holds)})")
+            rows.append((c.condition, c.measured, _holds(c.holds), *extra))
+        blocks += [Heading(3, f"{f.claim.id}: {_verdict_cell(f)}"), Para(f.claim.statement), Table(header, tuple(rows))]
+    return blocks
+
+
+def _holds(h: bool | None) -> str:
+    return "not run" if h is None else ("yes" if h else "no")
+
+
+def _data_links(out: Path) -> list:
+    names = ["results.parquet", "results.csv", "cells.parquet", "cells.csv", "config.yaml", "versions.json", "gains.yaml"]
+    return [Heading(2, "Data"), Bullets(tuple(f"[{n}]({n})" for n in names if (out / n).exists()))]
+
+
+def compose(out: Path, cfg: SweepConfig, results: pd.DataFrame, findings, ablations, rendered) -> tuple[list, list]:
+    """The report's and the atlas's blocks."""
+    paper = [f for figs, job in rendered for f in figs if job[0] == "paper"]
+    atlas = [(job, figs) for figs, job in rendered if job[0] == "atlas"]
+    trajectories = [f for figs, job in rendered for f in figs if job[0] == "trajectory"]
+    stamp = time.strftime("%Y-%m-%d %H:%M:%S %z")
+    head = [Heading(1, f"Reproduction report: {cfg.name}"),
+            Para(f"Gans, Hutchinson, Corke, 'Performance Tests of Partitioned Approaches to Visual Servo Control', "
+                 f"section 7, held against our data. Generated {stamp} by `vs-orchestrate report` from the results "
+                 f"in this directory; do not edit, rebuild with `vs-orchestrate report {out}`. "
+                 f"Also as [report.html](report.html).")]
+    blocks = head + _setup(out, cfg, results) + _claims_blocks(findings, ablations)
+    blocks += _ablation_blocks(cfg, findings, ablations) + _overview(results)
+    blocks += [Heading(2, "Figures of the paper"),
+               Para("Regenerated from our cell means. Surfaces: true depth, one panel per method; pixel errors as "
+                    "log10. Depth-mode plots: noise-free.")]
+    blocks += [Image(f.path, f.caption) for f in paper]
+    blocks += [Heading(2, "Example trajectories"),
+               Para("Re-simulated from the stored seeds (each re-run's metrics equal its stored row): IBVS at 170 deg "
+                    "on t1 and, per method and task, the first noise-free failure with true depth.")]
+    blocks += [Image(f.path, f.caption) for f in trajectories] or [Para("No example episodes in this grid.")]
+    n_atlas = sum(len(figs) for _, figs in atlas)
+    blocks += [Heading(2, "Atlas"),
+               Para(f"Every metric x task x method x depth mode, {n_atlas} figures: [atlas.html](atlas.html) "
+                    "([atlas.md](atlas.md)).")]
+    blocks += _details(findings, ablations) + _data_links(out)
+
+    atlas_blocks = [Heading(1, f"Atlas: {cfg.name}"),
+                    Para("Cell means over the task value, one line per noise level, +-1 standard deviation shaded. "
+                         "Back to the [report](report.html).")]
+    for job, figs in atlas:
+        _, t, m, *_ = job
+        atlas_blocks.append(Heading(2, f"{t} ({TASKS[t].description}): {figures.NAMES.get(m, m)}"))
+        atlas_blocks += [Image(f.path, f.caption) for f in figs]
+    return blocks, atlas_blocks
+
+
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def build(out: Path | str, *, workers: int | None = None, scheduler: str | None = None, progress: bool | None = None,
+          run_ablations: bool = False, log: Callable[[str], None] = print) -> Path:
+    """Write the report of the sweep directory ``out`` (module docstring); returns report.md's path.
+
+    run_ablations: run (or resume) the config's ablations first; otherwise use those stored.
+    """
+    out = Path(out)
+    cfg = load(out / "config.yaml")
+    workers = int(workers or os.cpu_count() or 1)
+    results = tables.read_results(out)
+    cells = tables.cell_table(results)
+    tables.write_table(cells, out, tables.CELLS)
+    findings = claims.evaluate(cells)
+    if run_ablations and cfg.ablations:
+        start = time.perf_counter()
+        ablate(out, cfg, findings, workers=workers, scheduler=scheduler, progress=progress, log=log)
+        log(f"ablations: {len(cfg.ablations)} in {time.perf_counter() - start:.1f} s")
+    failing = [f for f in findings if f.verdict in ("partly", "not reproduced")]
+    ablations = load_ablations(out, cfg, failing) if failing else []
+    start = time.perf_counter()
+    jobs = _figure_jobs(out, cfg, cells, results)
+    rendered = list(zip(render_figures(out, jobs, workers, progress), jobs))
+    log(f"figures: {sum(len(f) for f, _ in rendered)} in {time.perf_counter() - start:.1f} s")
+    blocks, atlas_blocks = compose(out, cfg, results, findings, ablations, rendered)
+    md = to_markdown(blocks)
+    _write(out / f"{REPORT}.md", md)
+    _write(out / f"{REPORT}.html", to_html(blocks, f"Reproduction report: {cfg.name}"))
+    _write(out / f"{ATLAS}.md", to_markdown(atlas_blocks))
+    _write(out / f"{ATLAS}.html", to_html(atlas_blocks, f"Atlas: {cfg.name}"))
+    missing = [p for text in (md, to_markdown(atlas_blocks)) for p in linked_paths(text) if not (out / p).exists()]
+    if missing:
+        raise RuntimeError(f"the report links files that do not exist: {', '.join(missing[:5])}")
+    return out / f"{REPORT}.md"

@@ -1,0 +1,368 @@
+"""Resumable sweeps: a grid's episodes in chunks, over a process pool or a Dask cluster.
+
+The unit of work is a *chunk*: consecutive episodes of the grid (``SweepConfig.episodes`` order)
+that share a method and a depth mode, run as one batch by ``batch.run_episodes``. Per-episode
+results do not depend on the batch they ran in (``vs_core.engine``), so any chunking, any
+number of workers and any executor give the same rows.
+
+Results store, under the output directory DIR:
+
+- ``DIR/parts/plan.json``: what the parts belong to (a fingerprint of the config, the gains
+  file and the episode list); a rerun with another plan is refused unless ``restart``.
+- ``DIR/parts/part-<first>.parquet``: one per finished chunk, written atomically (temporary
+  name, then ``os.replace``), rows with the ``batch.COLUMNS`` plus ``episode``, the index of the
+  episode in the episode list.
+- ``DIR/parts/runs.jsonl``: one line per invocation (episodes run, wall time, executor).
+
+A rerun reads the ``episode`` column of the parts, runs only the missing episodes, and the
+merge checks that every index is present exactly once: killing a sweep and running it again
+loses and duplicates nothing, and gives the same tables as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from vs_orchestrator import batch
+from vs_orchestrator.config import Episode, SweepConfig
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+PARTS = "parts"
+PLAN = "plan.json"
+RUNS = "runs.jsonl"
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+MIN_CHUNK, MAX_CHUNK = 256, 8192
+CHUNKS_PER_WORKER = 8
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """The sweep was stopped by SIGINT or SIGTERM; finished chunks are kept for a rerun."""
+
+    def __init__(self, done: int, total: int, where: Path):
+        super().__init__(f"interrupted: {done} of {total} episodes stored in {where}; rerun to resume")
+        self.done, self.total, self.where = done, total, where
+
+
+class PlanMismatch(ValueError):
+    """DIR/parts belongs to another sweep (config, gains or episode list changed)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepRun:
+    """Outcome of ``run_sweep``: the merged table and what this invocation did."""
+
+    results: "pd.DataFrame"  # batch.COLUMNS, in episode-list order
+    episodes_run: int
+    episodes_resumed: int
+    elapsed_s: float
+    executor: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """One chunk to run: the run parameters and the episodes (with their list indices)."""
+
+    config: SweepConfig
+    indices: tuple[int, ...]
+    episodes: tuple[Episode, ...]
+    gains_path: str | None = None
+    runner: Callable = batch.run_episodes
+
+
+def run_job(job: Job) -> tuple[tuple[int, ...], list[dict]]:
+    """Rows (``batch.COLUMNS``) of one chunk. Top-level so that process pools and Dask can ship it."""
+    cfg = job.config
+    try:
+        rows = job.runner(list(job.episodes), cfg.base_seed, cfg.scene, cfg.criteria, cfg.interaction, job.gains_path)
+    except Exception as exc:
+        first = job.episodes[0]
+        raise RuntimeError(f"chunk of {len(job.episodes)} episodes from #{job.indices[0]} "
+                           f"({first.method}, depth {first.depth_mode}): {exc}") from exc
+    return job.indices, rows
+
+
+def default_chunk_size(n_episodes: int, workers: int) -> int:
+    """Large chunks for batch efficiency, enough of them to keep every worker busy to the end."""
+    size = -(-n_episodes // max(1, workers * CHUNKS_PER_WORKER))
+    return int(min(MAX_CHUNK, max(MIN_CHUNK, size)))
+
+
+def plan_chunks(episodes: Sequence[Episode], indices: Sequence[int], chunk_size: int) -> list[list[int]]:
+    """Split ``indices`` (into ``episodes``, ascending) into chunks of at most ``chunk_size``, never
+    across a (method, depth mode) boundary, evenly sized within each run of one group."""
+    if chunk_size < 1:
+        raise ValueError(f"chunk size must be >= 1, got {chunk_size}")
+    runs: list[list[int]] = []
+    for i in indices:
+        key = (episodes[i].method, episodes[i].depth_mode)
+        if runs and (episodes[runs[-1][-1]].method, episodes[runs[-1][-1]].depth_mode) == key:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    chunks = []
+    for run in runs:
+        n = -(-len(run) // chunk_size)
+        bounds = [round(k * len(run) / n) for k in range(n + 1)]
+        chunks.extend(run[a:b] for a, b in zip(bounds, bounds[1:]))
+    return chunks
+
+
+def fingerprint(cfg: SweepConfig, episodes: Sequence[Episode], gains_text: str) -> str:
+    """What makes stored parts valid for a rerun: config, gains, result columns, episode list."""
+    h = hashlib.sha256()
+    config = cfg.to_dict()
+    config.pop("ablations", None)  # what the report runs afterwards, not part of these results
+    h.update(json.dumps({"config": config, "gains": gains_text, "columns": list(batch.COLUMNS)},
+                        sort_keys=True).encode())
+    for ep in episodes:
+        h.update(f"{ep.method}|{ep.task}|{ep.value!r}|{ep.noise_px!r}|{ep.depth_mode}|{ep.trial}\n".encode())
+    return h.hexdigest()
+
+
+class Store:
+    """The part files of one sweep under ``DIR/parts`` (module docstring)."""
+
+    def __init__(self, out: Path):
+        self.dir = Path(out) / PARTS
+
+    def open(self, plan: dict, restart: bool) -> None:
+        """Create the store for ``plan``, or check that the existing one has the same plan."""
+        plan_path = self.dir / PLAN
+        if restart and self.dir.exists():
+            for p in self.dir.iterdir():
+                p.unlink()
+        self.dir.mkdir(parents=True, exist_ok=True)
+        for stale in self.dir.glob(".*.tmp*"):
+            stale.unlink()  # a write cut short by a kill
+        if plan_path.exists():
+            stored = json.loads(plan_path.read_text())
+            if stored.get("fingerprint") != plan["fingerprint"]:
+                raise PlanMismatch(
+                    f"{self.dir} holds parts of another sweep (config, gains file or grid changed: "
+                    f"{stored.get('episodes')} episodes stored vs {plan['episodes']} now); "
+                    "use another --out or --restart to discard them")
+        else:
+            _atomic_write_text(plan_path, json.dumps(plan, indent=2) + "\n")
+
+    def parts(self) -> list[Path]:
+        return sorted(self.dir.glob("part-*.parquet"))
+
+    def done(self) -> set[int]:
+        import pyarrow.parquet as pq
+
+        done: set[int] = set()
+        for p in self.parts():
+            done.update(pq.read_table(p, columns=["episode"]).column("episode").to_pylist())
+        return done
+
+    def write(self, indices: Sequence[int], rows: list[dict]) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.Table.from_pylist([{**r, "episode": i} for i, r in zip(indices, rows)])
+        final = self.dir / f"part-{indices[0]:08d}.parquet"
+        tmp = self.dir / f".{final.name}.tmp{os.getpid()}"
+        pq.write_table(table, tmp)
+        os.replace(tmp, final)
+
+    def merge(self, n_episodes: int):
+        """All rows in episode-list order; every index 0..n-1 exactly once, else ``RuntimeError``."""
+        import numpy as np
+        import pandas as pd
+
+        frames = [pd.read_parquet(p) for p in self.parts()]
+        if not frames:
+            raise RuntimeError(f"{self.dir}: no results stored")
+        df = pd.concat(frames, ignore_index=True).sort_values("episode", kind="stable")
+        idx = df["episode"].to_numpy()
+        if len(idx) != n_episodes or (idx != np.arange(n_episodes)).any():
+            dup = int(df["episode"].duplicated().sum())
+            raise RuntimeError(f"{self.dir}: {len(idx)} rows for {n_episodes} episodes ({dup} duplicated); "
+                               "rerun with --restart")
+        return df.drop(columns="episode").reset_index(drop=True)[list(batch.COLUMNS)]
+
+    def log_run(self, record: dict) -> None:
+        with (self.dir / RUNS).open("a") as fh:
+            fh.write(json.dumps(record) + "\n")
+
+    def runs(self) -> list[dict]:
+        p = self.dir / RUNS
+        return [json.loads(line) for line in p.read_text().splitlines() if line.strip()] if p.exists() else []
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _serial(jobs: list[Job], workers: int) -> Iterator[tuple]:
+    for job in jobs:
+        yield run_job(job)
+
+
+def _worker_init() -> None:
+    # Ctrl-C reaches the whole process group: only the parent handles it (and terminates us).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _single_threaded_children():
+    """Children inherit one BLAS/OpenMP thread each: with one worker per core, more only contend."""
+    saved = {v: os.environ.get(v) for v in THREAD_VARS}
+    os.environ.update({v: "1" for v in THREAD_VARS})
+    try:
+        yield
+    finally:
+        for v, old in saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
+
+
+def pool_map(fn: Callable, items: Sequence, workers: int, ordered: bool = False) -> Iterator:
+    """``fn`` over ``items`` on a spawn-context process pool of ``workers`` processes (fork after rclpy
+    init hangs; spawn is safe everywhere), results as they finish (``ordered``: in item order).
+    Closing the iterator early, or an exception, terminates the workers."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    with _single_threaded_children():
+        pool = ctx.Pool(min(workers, len(items)), initializer=_worker_init)
+    try:
+        yield from (pool.imap if ordered else pool.imap_unordered)(fn, items)
+        pool.close()
+    finally:
+        pool.terminate()
+        pool.join()
+
+
+def _pool(jobs: list[Job], workers: int) -> Iterator[tuple]:
+    return pool_map(run_job, jobs, workers)
+
+
+def _dask(address: str) -> Callable[[list[Job], int], Iterator[tuple]]:
+    def run(jobs: list[Job], workers: int) -> Iterator[tuple]:
+        from distributed import Client, as_completed
+
+        with Client(address, set_as_default=False) as client:
+            futures = client.map(run_job, jobs, pure=False)
+            try:
+                for fut in as_completed(futures, loop=client.loop):
+                    yield fut.result()
+            finally:
+                client.cancel(futures)
+    return run
+
+
+@contextlib.contextmanager
+def _sigterm_raises():
+    """SIGTERM ends the sweep like Ctrl-C does (finally blocks run, workers are terminated)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def progress_bar(total: int, initial: int, enabled: bool | None, desc: str):
+    """A tqdm bar on stderr with rate and time left; ``enabled`` None: only when stderr is a terminal."""
+    from tqdm import tqdm
+
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    return tqdm(total=total, initial=initial, disable=not enabled, file=sys.stderr, unit="ep", desc=desc,
+                dynamic_ncols=True, smoothing=0.1)
+
+
+def run_sweep(
+    cfg: SweepConfig,
+    out: Path | str,
+    *,
+    episodes: Sequence[Episode] | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    chunk_size: int | None = None,
+    progress: bool | None = None,
+    restart: bool = False,
+    gains_path: str | None = None,
+    runner: Callable = batch.run_episodes,
+    log: Callable[[str], None] = print,
+) -> SweepRun:
+    """Run ``episodes`` (default ``cfg.episodes()``) into the store under ``out``, resuming what is
+    stored, and return the merged per-episode table.
+
+    workers: processes of the local pool (default ``os.cpu_count()``; 1 runs in this process);
+    scheduler: a Dask scheduler address (``tcp://host:port``) to run the chunks on instead;
+    progress: tqdm bar on stderr (default: when stderr is a terminal);
+    runner: what runs a chunk, a top-level function with the signature of ``batch.run_episodes``
+    (another engine plugs in here and keeps resume, progress and the results store).
+    """
+    from vs_core import gains as gains_mod
+
+    out = Path(out)
+    episodes = list(cfg.episodes() if episodes is None else episodes)
+    if not episodes:
+        raise ValueError("the sweep has no episodes")
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    workers = int(workers or os.cpu_count() or 1)
+    gains_text = Path(gains_path or gains_mod.default_gains_path()).read_text()
+    store = Store(out)
+    store.open({"fingerprint": fingerprint(cfg, episodes, gains_text), "episodes": len(episodes),
+                "config": cfg.name}, restart)
+    done = store.done()
+    todo = [i for i in range(len(episodes)) if i not in done]
+    size = chunk_size or default_chunk_size(len(episodes), workers)
+    jobs = [Job(cfg, tuple(c), tuple(episodes[i] for i in c), gains_path, runner)
+            for c in plan_chunks(episodes, todo, size)]
+    if scheduler and jobs:
+        executor, name = _dask(scheduler), f"dask {scheduler}"
+    elif workers == 1 or len(jobs) <= 1:
+        executor, name = _serial, "in-process"
+    else:
+        executor, name = _pool, f"process pool ({workers} workers)"
+    if done:
+        log(f"resuming {out}: {len(done)} of {len(episodes)} episodes stored, {len(todo)} to run")
+    if jobs:
+        log(f"{cfg.name}: {len(todo)} episodes in {len(jobs)} chunks of <= {size} on {name}")
+
+    start = time.perf_counter()
+    n_run = 0
+    bar = progress_bar(len(episodes), len(done), progress, cfg.name)
+    try:
+        with _sigterm_raises(), bar, contextlib.closing(executor(jobs, workers)) as results:
+            for indices, rows in results:
+                store.write(indices, rows)
+                n_run += len(indices)
+                bar.update(len(indices))
+    except KeyboardInterrupt:
+        raise SweepInterrupted(len(done) + n_run, len(episodes), store.dir) from None
+    finally:
+        elapsed = time.perf_counter() - start
+        if n_run:
+            store.log_run({"episodes_run": n_run, "elapsed_s": round(elapsed, 3), "executor": name,
+                           "chunk_size": size, "finished": len(done) + n_run == len(episodes),
+                           "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+    return SweepRun(store.merge(len(episodes)), n_run, len(done), elapsed, name)

@@ -1,0 +1,111 @@
+"""Result tables of a sweep: the per-episode table and its aggregate per cell, in Parquet and CSV.
+
+A *cell* is one point of the grid: (method, task, value, noise_px, depth_mode); its episodes are
+the trials. The cell table has, for every metric of ``vs_core.engine.METRICS``, its mean, sample
+standard deviation (NaN for a single trial), median; ``count`` (episodes); and ``rate_<reason>``
+for every halt reason (``rate_success`` and the failure rates; they sum to 1).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from vs_core.engine import METRICS
+from vs_core.halt import Halt
+
+from vs_orchestrator import batch
+
+CELL_KEYS = ("method", "task", "value", "noise_px", "depth_mode")
+STATS = ("mean", "std", "median")
+HALT_REASONS = tuple(h.label for h in Halt if h != Halt.RUNNING)
+RESULTS, CELLS = "results", "cells"
+
+UNITS = {
+    "iterations": "iterations",
+    "final_error_px": "px",
+    "final_error_true_px": "px",
+    "max_feature_excursion_px": "px",
+    "max_camera_excursion_m": "m",
+    "max_camera_rotation_deg": "deg",
+}
+LABELS = {
+    "iterations": "iterations to halt",
+    "final_error_px": "remaining pixel error (measured)",
+    "final_error_true_px": "remaining pixel error (noise-free)",
+    "max_feature_excursion_px": "max feature excursion",
+    "max_camera_excursion_m": "max camera translation",
+    "max_camera_rotation_deg": "max camera rotation",
+}
+
+
+def metric_label(metric: str) -> str:
+    """Axis label with unit, e.g. ``max camera translation [m]``."""
+    return f"{LABELS[metric]} [{UNITS[metric]}]"
+
+
+def cell_table(results: pd.DataFrame) -> pd.DataFrame:
+    """Aggregate per cell of the per-episode table ``results`` (``batch.COLUMNS``), in grid order."""
+    missing = [c for c in batch.COLUMNS if c not in results.columns]
+    if missing:
+        raise ValueError(f"results lack column(s) {', '.join(missing)}")
+    groups = results.groupby(list(CELL_KEYS), sort=False)
+    stats = groups[list(METRICS)].agg(list(STATS))
+    stats.columns = [f"{m}_{s}" for m, s in stats.columns]
+    counts = groups.size().rename("count")
+    halts = pd.crosstab([results[k] for k in CELL_KEYS], results["halt_reason"])
+    halts = halts.reindex(columns=list(HALT_REASONS), fill_value=0)
+    rates = halts.div(halts.sum(axis=1), axis=0)
+    rates.columns = [f"rate_{h}" for h in rates.columns]
+    out = pd.concat([counts, stats], axis=1).join(rates)
+    return out.reset_index()
+
+
+def write_table(df: pd.DataFrame, out: Path, stem: str) -> list[Path]:
+    """``out/stem.parquet`` and ``out/stem.csv``, each written atomically. CSV floats are written in
+    their shortest round-trip form (``repr``), so the CSV holds the same numbers as the Parquet."""
+    paths = []
+    for suffix in (".parquet", ".csv"):
+        final = Path(out) / f"{stem}{suffix}"
+        tmp = final.with_name(f".{final.name}.tmp{os.getpid()}")
+        if suffix == ".parquet":
+            df.to_parquet(tmp, index=False)
+        else:
+            df.to_csv(tmp, index=False)
+        os.replace(tmp, final)
+        paths.append(final)
+    return paths
+
+
+def read_results(out: Path) -> pd.DataFrame:
+    """The per-episode table of a sweep directory: ``results.parquet``, else ``results.csv`` (what the
+    node-graph engine writes)."""
+    out = Path(out)
+    if (out / f"{RESULTS}.parquet").exists():
+        return pd.read_parquet(out / f"{RESULTS}.parquet")
+    if (out / f"{RESULTS}.csv").exists():
+        return pd.read_csv(out / f"{RESULTS}.csv", dtype={"depth_mode": str, "method": str, "task": str})
+    raise FileNotFoundError(f"{out}: no {RESULTS}.parquet or {RESULTS}.csv (run `vs-orchestrate sweep` first)")
+
+
+def summary_text(results: pd.DataFrame) -> str:
+    """One line per (method, task, depth mode): episodes, success rate, mean iterations of the
+    successes, largest camera excursion."""
+    lines = [f"{'method':<7} {'task':<4} {'depth':<8} {'episodes':>8} {'success':>8} {'mean it.':>8} {'max cam. m':>10}"]
+    for (m, t, d), g in results.groupby(["method", "task", "depth_mode"], sort=False):
+        ok = g["halt_reason"] == "success"
+        mean_it = g.loc[ok, "iterations"].mean() if ok.any() else float("nan")
+        lines.append(f"{m:<7} {t:<4} {d:<8} {len(g):>8} {ok.mean():>8.0%} {mean_it:>8.1f} "
+                     f"{g['max_camera_excursion_m'].max():>10.3f}")
+    return "\n".join(lines)
+
+
+def cell_lookup(cells: pd.DataFrame, **where) -> pd.DataFrame:
+    """Rows of ``cells`` matching every ``column=value`` (a list/tuple value matches any of it)."""
+    mask = np.ones(len(cells), dtype=bool)
+    for col, val in where.items():
+        mask &= cells[col].isin(val).to_numpy() if isinstance(val, (list, tuple, set)) else (cells[col] == val).to_numpy()
+    return cells[mask]

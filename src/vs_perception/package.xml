@@ -1,0 +1,24 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>vs_perception</name>
+  <version>0.1.0</version>
+  <description>Camera images to feature points: the printed fiducial marker, an OpenCV ArUco/AprilTag detector node publishing FeaturePoints, and the one sensor_msgs/Image to numpy conversion.</description>
+  <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <depend>vs_interfaces</depend>
+  <depend>vs_graph</depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""Camera images to feature points: the fiducial marker, its detector, the Image <-> numpy codec."""

@@ -1,0 +1,184 @@
+"""The marker detector node: sensor_msgs/Image + CameraInfo in, FeaturePoints out.
+
+Every image is converted once (``image_conversion``), searched for the target marker
+(``detect.MarkerDetector``) and, when all four corners are certain, published as the feature-point
+message the controllers take: header = the image's header (stamp and frame), the corners in the
+target's fixed order, in the pixel convention of parameter ``coordinates`` (default: relative to the
+principal point of camera_info, square pixels of focal length fx, as the simulator's features), and
+each corner's depth from the marker's pose (known size). Episode and iteration come from the image
+stamp and the simulator's EpisodeInfo (``episode_index``).
+
+Every image gets a vs_interfaces/DetectorStatus on ``~/status``. No marker, a wrong id, a marker cut
+by the image border (or lost there since the last detection) or seen twice publishes no features:
+downstream, a controller's stale-input watchdog stops the arm. Bad images are reported the same way;
+the node keeps running whatever it gets.
+
+Executable: detector_node.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+from vs_interfaces.msg import DetectorStatus, EpisodeInfo, FeaturePoints
+
+from vs_graph import contract
+from vs_graph.convert import Intrinsics, fill_points, stamp_ns, to_stamp
+from vs_graph.params import ParameterError, declare, load_spec
+from vs_graph.runtime import run_node
+from vs_perception.detect import DetectionStatus, DetectorConfig, MarkerDetector, corner_depths, to_features
+from vs_perception.episode_index import EpisodeIndex
+from vs_perception.image_conversion import ImageFormatError, image_to_mono8
+from vs_perception.marker import Marker
+
+SPECS = load_spec("vs_perception", "detector_parameters.yaml")
+NODE_NAME = "detector_node"
+IMAGE = "image"
+CAMERA_INFO_QOS = {"latched": contract.LATCHED, "sensor_data": contract.SENSOR}
+
+_CODES = {
+    DetectionStatus.OK: DetectorStatus.OK,
+    DetectionStatus.NO_MARKER: DetectorStatus.NO_MARKER,
+    DetectionStatus.WRONG_ID: DetectorStatus.WRONG_ID,
+    DetectionStatus.PARTIAL_VIEW: DetectorStatus.PARTIAL_VIEW,
+    DetectionStatus.AMBIGUOUS: DetectorStatus.AMBIGUOUS,
+}
+
+
+class DetectorNode(Node):
+    """Detects the target marker in every image. Parameters: detector_parameters.yaml."""
+
+    def __init__(self, name: str = NODE_NAME, **node_kwargs):
+        super().__init__(name, **node_kwargs)
+        self.cfg = cfg = declare(self, SPECS)
+        try:
+            self.marker = Marker(cfg["marker_dictionary"], cfg["marker_id"])
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'marker_id': {exc}") from None
+        self.detector = MarkerDetector(self.marker, DetectorConfig(refinement=cfg["refinement"],
+                                                                   border_margin_px=cfg["border_margin_px"]))
+        self._camera_info: CameraInfo | None = None
+        self._intrinsics: Intrinsics | None = None
+        self.index = EpisodeIndex()
+        """Episode and iteration of the frames, from the latest EpisodeInfo."""
+        self._last_corners: np.ndarray | None = None
+        self._next_log = 0.0
+        self.images = 0
+        """Images received."""
+
+        self._features_pub = self.create_publisher(FeaturePoints, contract.FEATURES, contract.STREAM)
+        self._status_pub = self.create_publisher(DetectorStatus, contract.STATUS, contract.STATUS_QOS)
+        self.create_subscription(Image, IMAGE, self._on_image, contract.INPUT_QOS[cfg["input_qos"]])
+        self.create_subscription(CameraInfo, contract.CAMERA_INFO, self._on_camera_info,
+                                 CAMERA_INFO_QOS[cfg["camera_info_qos"]])
+        self.create_subscription(EpisodeInfo, contract.EPISODE, self._on_episode, contract.LATCHED)
+        self._publish_status(DetectorStatus.WAITING_FOR_CAMERA_INFO, None, 0, 0, message="no camera_info yet")
+
+    # --- inputs -----------------------------------------------------------------------------------
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            self._intrinsics = Intrinsics.from_msg(msg)
+        except ValueError as exc:
+            self._log(f"camera_info ignored: {exc}")
+            return
+        changed = self._camera_info is None or list(self._camera_info.k) != list(msg.k) or \
+            (self._camera_info.width, self._camera_info.height) != (msg.width, msg.height)
+        self._camera_info = msg
+        if changed:
+            self._publish_status(DetectorStatus.WAITING_FOR_IMAGES, None, self.index.episode, 0,
+                                 message=f"ready: camera_info {msg.width} x {msg.height} px received")
+
+    def _on_episode(self, msg: EpisodeInfo) -> None:
+        self.index.start(msg.episode, stamp_ns(msg.header.stamp), msg.rate_hz, msg.lockstep, msg.seed)
+        self._last_corners = None
+
+    def _on_image(self, msg: Image) -> None:
+        start = time.perf_counter()
+        self.images += 1
+        index = self.index.index(stamp_ns(msg.header.stamp))
+        if index is None:
+            self._reject(DetectorStatus.STALE_IMAGE, msg, self.index.episode, 0, start,
+                         "image stamped before the current episode's first measurement")
+            return
+        episode, iteration = index
+        if self._intrinsics is None:
+            self._publish_status(DetectorStatus.WAITING_FOR_CAMERA_INFO, msg.header, episode, iteration,
+                                 start=start, message="no camera_info yet: image dropped")
+            return
+        try:
+            grey = image_to_mono8(msg)
+        except ImageFormatError as exc:
+            self._reject(DetectorStatus.BAD_IMAGE, msg, episode, iteration, start, str(exc))
+            return
+        info = self._camera_info
+        if (info.width or info.height) and (info.width, info.height) != (msg.width, msg.height):
+            self._reject(DetectorStatus.BAD_IMAGE, msg, episode, iteration, start,
+                         f"image is {msg.width} x {msg.height} px, camera_info says {info.width} x {info.height}")
+            return
+        detection = self.detector.detect(grey)
+        if not detection.ok:
+            code, text = _CODES[detection.status], detection.message
+            if detection.status == DetectionStatus.NO_MARKER and self._lost_at_border(grey.shape):
+                code, text = DetectorStatus.PARTIAL_VIEW, "marker lost at the image border since the last detection"
+            self._reject(code, msg, episode, iteration, start, text, detection.ids)
+            return
+        self._last_corners = detection.corners
+        message = ""
+        depth = None
+        if self.cfg["estimate_depth"]:
+            depth = corner_depths(detection.corners, np.reshape(info.k, (3, 3)), np.asarray(info.d, dtype=float),
+                                  self.cfg["marker_size_m"])
+            if depth is None:
+                message = "no marker pose: depth left empty"
+        i = self._intrinsics
+        if self.cfg["coordinates"] == "principal_point":
+            f = to_features(detection.corners, i.fx, i.fy, i.cx, i.cy)
+        else:
+            f = detection.corners
+        out = FeaturePoints(episode=episode, iteration=iteration)
+        out.header = msg.header
+        fill_points(out, f[:, 0], f[:, 1], depth)
+        self._features_pub.publish(out)
+        self._publish_status(DetectorStatus.OK, msg.header, episode, iteration, detection.ids, start, message)
+
+    # --- outputs ----------------------------------------------------------------------------------
+
+    def _lost_at_border(self, shape: tuple[int, int]) -> bool:
+        """The last detection of the episode lay within one marker side of the image border."""
+        if self._last_corners is None:
+            return False
+        c = self._last_corners
+        side = float(np.max(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1)))
+        height, width = shape
+        gap = min(float(np.min(c[:, 0])), float(np.min(c[:, 1])), width - 1 - float(np.max(c[:, 0])),
+                  height - 1 - float(np.max(c[:, 1])))
+        return gap < side
+
+    def _reject(self, code: int, msg: Image, episode: int, iteration: int, start: float, text: str, ids=()) -> None:
+        self._log(f"image {episode}/{iteration}: {text}")
+        self._publish_status(code, msg.header, episode, iteration, ids, start, text)
+
+    def _publish_status(self, code: int, header, episode: int, iteration: int, ids=(), start: float | None = None,
+                        message: str = "") -> None:
+        status = DetectorStatus(code=int(code), episode=int(episode), iteration=int(iteration),
+                                marker_ids=[int(i) for i in ids], message=message,
+                                processing_ms=float("nan") if start is None else (time.perf_counter() - start) * 1e3)
+        if header is not None:
+            status.header = header
+        else:
+            status.header.stamp = to_stamp(max(self.get_clock().now().nanoseconds, 0))
+        self._status_pub.publish(status)
+
+    def _log(self, text: str) -> None:
+        now = time.monotonic()
+        if now >= self._next_log:
+            self._next_log = now + self.cfg["log_throttle_s"]
+            self.get_logger().warning(text)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(lambda context: DetectorNode(context=context), args, NODE_NAME)

@@ -1,0 +1,76 @@
+# Parameters of sim_node, the simulated camera on the arm. Each: type, default, unit, description,
+# validation; refused at start-up when outside its rule (vs_graph.params).
+rate_hz:
+  type: double
+  default: 30.0
+  unit: Hz
+  description: >-
+    Measurement rate. One control step lasts 1 / rate_hz s: the latest twist [m/s, rad/s] is integrated
+    over that time with the SE(3) exponential. A power of two (e.g. 32) makes twist * rate / rate exact,
+    so a lockstep episode reproduces the batch engine's bit for bit.
+  validation: {gt: 0.0}
+lockstep:
+  type: bool
+  default: false
+  description: >-
+    false: publish a measurement every 1 / rate_hz s of wall time, integrating the latest twist.
+    true: publish measurement k, wait for the twist stamped with its stamp, integrate it, publish k + 1,
+    driving /clock (stamp of measurement k) so that nodes with use_sim_time run on simulated time.
+wait_for_metrics:
+  type: bool
+  default: false
+  description: >-
+    Lockstep only: also wait for the metrics node's episode_progress of measurement k before the next
+    step, and stop at the measurement it says the episode halts at (never runs past a halt).
+resend_period_s:
+  type: double
+  default: 0.5
+  unit: s
+  description: >-
+    Lockstep only: republish measurement k when its twist (or progress) has not come after this much
+    wall time (a subscriber discovered late); controllers and the metrics node ignore duplicates.
+  validation: {gt: 0.0}
+twist_timeout_s:
+  type: double
+  default: 0.5
+  unit: s
+  description: >-
+    Fixed rate only: a twist received longer ago than this (wall time) is not applied (zero motion).
+  validation: {gt: 0.0}
+focal_px:
+  type: double
+  default: 780.0
+  unit: px
+  description: >-
+    Focal length lambda of the simulated square-pixel camera (SPEC.md; fx = fy in camera_info, cx = cy = 0).
+  validation: {gt: 0.0}
+target_size_m:
+  type: double
+  default: 0.1
+  unit: m
+  description: Side of the square target.
+  validation: {gt: 0.0}
+goal_depth_m:
+  type: double
+  default: 1.4
+  unit: m
+  description: Distance from the goal camera to the target plane.
+  validation: {gt: 0.0}
+clock_start_s:
+  type: double
+  default: 1.0
+  unit: s
+  description: >-
+    Lockstep only: /clock published at start-up. Measurement 0 of an episode is one period after the
+    previous measurement (or after clock_start_s), so simulated time never goes back.
+  validation: {ge: 0.0}
+camera_frame:
+  type: string
+  default: camera_optical_frame
+  description: >-
+    frame_id of the features and camera_info (the camera optical frame).
+world_frame:
+  type: string
+  default: goal
+  description: >-
+    frame_id of camera_pose (the goal camera frame, the world of vs_core).

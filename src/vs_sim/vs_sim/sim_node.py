@@ -1,0 +1,262 @@
+"""The simulated camera on the arm: integrates the commanded twist, publishes what the camera sees.
+
+Everything is vs_core on a batch of one, in the batch engine's order (vs_core.engine.run): the start
+pose from ``tasks.start_pose``, features from ``scene.camera_points`` and ``camera.project``, noise
+``noise.standard_normal(seed, k)`` with the StartEpisode seed as the stream, motion ``T @ se3_exp(twist
+* dt)``. So a lockstep episode is the batch engine's episode. Topics, QoS and the lockstep protocol:
+docs/node-graph.md.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo
+from std_srvs.srv import Trigger
+from vs_interfaces.msg import EpisodeInfo, EpisodeProgress, FeaturePoints
+from vs_interfaces.srv import StartEpisode
+
+from vs_core.camera import project
+from vs_core.geometry import se3_exp
+from vs_core.halt import HaltCriteria
+from vs_core.noise import standard_normal
+from vs_core.scene import DEPTH_MODES, Scene, camera_points
+from vs_core.tasks import get_task, start_pose
+from vs_graph import contract
+from vs_graph.convert import Intrinsics, fill_points, fill_pose, period_ns, stamp_ns, to_stamp, twist_array
+from vs_graph.params import declare, load_spec
+from vs_graph.runtime import run_node
+
+SPECS = load_spec("vs_sim", "parameters.yaml")
+RUNNING = "running"
+CRITERIA_FIELDS = ("success_px", "steady_iterations", "steady_px", "retreat_m", "fov_px")
+
+
+def episode_criteria(request) -> HaltCriteria:
+    """The halt criteria of a StartEpisode request (a 0 threshold is the SPEC.md default); ValueError
+    naming the field when one is negative or not finite."""
+    default = HaltCriteria()
+    values = {"max_iterations": int(request.max_iterations)}
+    for name in CRITERIA_FIELDS:
+        value = getattr(request, name)
+        if not np.isfinite(value) or value < 0:
+            raise ValueError(f"{name} must be finite and >= 0 (0: default {getattr(default, name)!r}), got {value!r}")
+        values[name] = value if value > 0 else getattr(default, name)
+    return HaltCriteria(**values)
+
+
+@dataclass
+class Episode:
+    """The running episode: its info, the camera pose T_wc (1, 4, 4), the current measurement k."""
+
+    info: EpisodeInfo
+    T: np.ndarray
+    seeds: np.ndarray
+    noise_px: np.ndarray
+    stamp0: int
+    k: int = 0
+    stamp: int = 0
+    twist: np.ndarray | None = None
+    progressed: bool = False
+    messages: list = field(default_factory=list)
+    published_at: float = 0.0
+    running: bool = True
+    stop_reason: str = ""
+
+
+class SimNode(Node):
+    """Simulated camera and target. Parameters: parameters.yaml; services start_episode, stop_episode."""
+
+    def __init__(self, name: str = "sim_node", **node_kwargs):
+        super().__init__(name, **node_kwargs)
+        self.cfg = cfg = declare(self, SPECS)
+        self.scene = Scene(cfg["focal_px"], cfg["target_size_m"], cfg["goal_depth_m"])
+        self.rate_hz = cfg["rate_hz"]
+        self.dt = 1.0 / self.rate_hz
+        self.dt_ns = period_ns(self.rate_hz)
+        self.lockstep = cfg["lockstep"]
+        self.camera = Intrinsics(self.scene.focal_px, self.scene.focal_px)
+        self.episode: Episode | None = None
+        self.resends = 0
+        """Measurements republished because their twist or progress did not come in time."""
+        self._clock_ns = int(round(cfg["clock_start_s"] * 1e9))
+        self._latest_twist: tuple[float, np.ndarray] | None = None
+
+        self._episode_pub = self.create_publisher(EpisodeInfo, contract.EPISODE, contract.LATCHED)
+        self._features_pub = self.create_publisher(FeaturePoints, contract.FEATURES, contract.STREAM)
+        self._true_pub = self.create_publisher(FeaturePoints, contract.FEATURES_TRUE, contract.STREAM)
+        self._pose_pub = self.create_publisher(PoseStamped, contract.CAMERA_POSE, contract.STREAM)
+        goal_pub = self.create_publisher(FeaturePoints, contract.GOAL_FEATURES, contract.LATCHED)
+        info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.LATCHED)
+        self._clock_pub = self.create_publisher(Clock, contract.CLOCK, contract.STREAM) if self.lockstep else None
+        self._twist_sub = self.create_subscription(TwistStamped, contract.CMD_TWIST, self._on_twist, contract.STREAM)
+        self.create_subscription(EpisodeProgress, contract.EPISODE_PROGRESS, self._on_progress, contract.STREAM)
+        self.create_service(StartEpisode, contract.START_EPISODE, self._on_start)
+        self.create_service(Trigger, contract.STOP_EPISODE, self._on_stop)
+
+        goal = FeaturePoints()
+        goal.header.frame_id = cfg["camera_frame"]
+        x, y = self.camera.from_core(self.scene.goal_features)
+        goal_pub.publish(fill_points(goal, x, y, self.scene.goal_depths))
+        info_pub.publish(self.camera.to_msg(cfg["camera_frame"]))
+        if self.lockstep:
+            self._clock_pub.publish(Clock(clock=to_stamp(self._clock_ns)))
+            self.create_timer(cfg["resend_period_s"] / 2.0, self._resend_if_stuck)
+        else:
+            self.create_timer(self.dt, self._tick)
+        self.get_logger().info(f"up: {'lockstep' if self.lockstep else 'fixed rate'} at {self.rate_hz:g} Hz")
+
+    # --- services ---------------------------------------------------------------------------------
+
+    def _on_start(self, request: StartEpisode.Request, response: StartEpisode.Response):
+        try:
+            value = float(get_task(request.task).check(np.array(request.value)))
+            if not (np.isfinite(request.noise_px) and request.noise_px >= 0):
+                raise ValueError(f"noise_px must be finite and >= 0, got {request.noise_px!r}")
+            if request.depth_mode not in DEPTH_MODES:
+                raise ValueError(f"depth_mode {request.depth_mode!r} is not one of {', '.join(DEPTH_MODES)}")
+            if request.max_iterations < 1:
+                raise ValueError("max_iterations must be > 0")
+            criteria = episode_criteria(request)
+        except ValueError as exc:
+            response.accepted, response.message = False, str(exc)
+            return response
+        if self.episode is not None and self.episode.running:
+            self._stop(f"preempted by episode {request.episode}")
+        stamp0 = self._clock_ns + self.dt_ns if self.lockstep else self.get_clock().now().nanoseconds
+        info = EpisodeInfo(episode=request.episode, method=request.method, task=request.task, value=value,
+                           noise_px=float(request.noise_px), depth_mode=request.depth_mode, trial=request.trial,
+                           base_seed=request.base_seed, seed=request.seed, max_iterations=criteria.max_iterations,
+                           success_px=criteria.success_px, steady_iterations=criteria.steady_iterations,
+                           steady_px=criteria.steady_px, retreat_m=criteria.retreat_m, fov_px=criteria.fov_px,
+                           rate_hz=self.rate_hz, lockstep=self.lockstep)
+        info.header.stamp = to_stamp(stamp0)
+        self.episode = Episode(info=info, T=start_pose(request.task, np.array([value]), self.scene),
+                               seeds=np.array([request.seed], dtype=np.uint64),
+                               noise_px=np.array([float(request.noise_px)]), stamp0=stamp0)
+        self._latest_twist = None
+        self._episode_pub.publish(info)
+        if self.lockstep:
+            self._publish_measurement(stamp0)
+        response.accepted = True
+        return response
+
+    def _on_stop(self, request: Trigger.Request, response: Trigger.Response):
+        ep = self.episode
+        if ep is None or not ep.running:
+            response.success, response.message = False, "no episode is running"
+        else:
+            self._stop("stop_episode")
+            response.success, response.message = True, f"episode {ep.info.episode} stopped at measurement {ep.k}"
+        return response
+
+    def _stop(self, reason: str) -> None:
+        ep = self.episode
+        if ep is not None and ep.running:
+            ep.running, ep.stop_reason = False, reason
+
+    # --- measurements -----------------------------------------------------------------------------
+
+    def _publish_measurement(self, stamp: int) -> None:
+        """Measurement k = ep.k of the camera at ep.T, stamped ``stamp`` (the engine's k-th observation)."""
+        ep = self.episode
+        X_c = camera_points(ep.T, self.scene.target_points)
+        f_true = project(X_c, self.scene.focal_px)
+        z_true = X_c[..., 2]
+        n_points = X_c.shape[-2]
+        f_meas = f_true + ep.noise_px[:, None, None] * standard_normal(ep.seeds, ep.k, (n_points, 2))
+        ep.stamp, ep.twist, ep.progressed = stamp, None, False
+        header_stamp = to_stamp(stamp)
+        messages = []
+        if self.lockstep:
+            self._clock_ns = stamp
+            messages.append((self._clock_pub, Clock(clock=header_stamp)))
+        for pub, f in ((self._features_pub, f_meas), (self._true_pub, f_true)):
+            msg = FeaturePoints(episode=ep.info.episode, iteration=ep.k)
+            msg.header.stamp, msg.header.frame_id = header_stamp, self.cfg["camera_frame"]
+            messages.append((pub, fill_points(msg, *self.camera.from_core(f[0]), z_true[0])))
+        pose = PoseStamped()
+        pose.header.stamp, pose.header.frame_id = header_stamp, self.cfg["world_frame"]
+        messages.append((self._pose_pub, fill_pose(pose, ep.T[0])))
+        ep.messages = messages
+        self._send(ep)
+
+    def _send(self, ep: Episode) -> None:
+        for pub, msg in ep.messages:
+            pub.publish(msg)
+        ep.published_at = time.monotonic()
+
+    def _advance(self, twist: np.ndarray) -> None:
+        """Apply ``twist`` (6,) [m/s, rad/s] for one period, then take measurement k + 1."""
+        ep = self.episode
+        if ep.k >= ep.info.max_iterations:
+            self._stop("max_iterations")
+            return
+        ep.T = ep.T @ se3_exp(twist[None] * self.dt)
+        ep.k += 1
+        stamp = ep.stamp + self.dt_ns if self.lockstep else self.get_clock().now().nanoseconds
+        self._publish_measurement(stamp)
+
+    # --- lockstep -----------------------------------------------------------------------------------
+
+    def _on_twist(self, msg: TwistStamped) -> None:
+        twist = twist_array(msg.twist)
+        if not np.all(np.isfinite(twist)):
+            self.get_logger().error("non-finite twist ignored", throttle_duration_sec=1.0)
+            return
+        if not self.lockstep:
+            self._latest_twist = (time.monotonic(), twist)
+            return
+        ep = self.episode
+        if ep is None or not ep.running or ep.twist is not None or stamp_ns(msg.header.stamp) != ep.stamp:
+            return  # not the answer to the pending measurement (late, resent or of another episode)
+        ep.twist = twist
+        self._step_if_ready(ep)
+
+    def _on_progress(self, msg: EpisodeProgress) -> None:
+        ep = self.episode
+        if ep is None or not ep.running or msg.episode != ep.info.episode:
+            return
+        if msg.halt_reason != RUNNING:
+            self._stop(msg.halt_reason)
+        elif self.lockstep and msg.iteration == ep.k:
+            ep.progressed = True
+            self._step_if_ready(ep)
+
+    def _step_if_ready(self, ep: Episode) -> None:
+        if ep.twist is not None and (ep.progressed or not self.cfg["wait_for_metrics"]):
+            self._advance(ep.twist)
+
+    def _resend_if_stuck(self) -> None:
+        ep = self.episode
+        if ep is not None and ep.running and time.monotonic() - ep.published_at > self.cfg["resend_period_s"]:
+            self.resends += 1
+            missing = [what for what, here in (("twist", ep.twist is not None),
+                                               ("progress", ep.progressed or not self.cfg["wait_for_metrics"])) if not here]
+            self.get_logger().warning(f"episode {ep.info.episode}: measurement {ep.k} resent, no {' and no '.join(missing)} "
+                                      f"after {self.cfg['resend_period_s']:g} s (twist subscriptions matched: "
+                                      f"{self._twist_sub.get_publisher_count()})", throttle_duration_sec=5.0)
+            self._send(ep)
+
+    # --- fixed rate -------------------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        ep = self.episode
+        if ep is None or not ep.running:
+            return
+        if not ep.messages:  # measurement 0
+            self._publish_measurement(ep.stamp0)
+            return
+        twist = np.zeros(6)
+        if self._latest_twist is not None and time.monotonic() - self._latest_twist[0] <= self.cfg["twist_timeout_s"]:
+            twist = self._latest_twist[1]
+        self._advance(twist)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(lambda context: SimNode(context=context), args, "sim_node")

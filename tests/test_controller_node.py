@@ -1,0 +1,431 @@
+"""Controller nodes in-process: the twist is the core law's, bad and stale input give a zero twist and a
+status while the node keeps running, limits keep the direction, intrinsics with fx != fy and an
+off-centre principal point are handled, and a fixed-rate camera stand-in converges like lockstep.
+
+Each test: a private rclpy context on its own ROS_DOMAIN_ID, a SingleThreadedExecutor stepped with
+spin_once, fixed stamps on simulated time (the harness publishes /clock).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Twist, TwistStamped
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo
+from vs_interfaces.msg import ControllerStatus, FeaturePoints
+
+from ros_helpers import Stepper, features_msg, private_context
+from vs_controllers.controller_node import ControllerNode, node_name
+from vs_controllers.safety import saturate
+from vs_core import control, engine, gains, tasks
+from vs_core.camera import project
+from vs_core.geometry import se3_exp
+from vs_core.halt import Halt, HaltCriteria
+from vs_core.scene import Scene, camera_points, depth_estimate
+from vs_graph import contract
+from vs_graph.convert import Intrinsics, stamp_ns, to_stamp, twist_array
+from vs_graph.params import ParameterError
+
+SCENE = Scene()
+SIM_CAMERA = Intrinsics(SCENE.focal_px, SCENE.focal_px)
+RATE_HZ = 32.0
+T0_NS = 5_000_000_000
+DT_NS = 31_250_000
+
+
+def start_features(task="t1", value=30.0, scene=SCENE):
+    """Noise-free core features (4, 2) and depths (4,) at a task's start pose."""
+    X_c = camera_points(tasks.start_pose(task, np.array([value]), scene), scene.target_points)
+    return project(X_c, scene.focal_px)[0], X_c[0, :, 2]
+
+
+class Harness:
+    """A controller node and the stand-in for everything around it, on one stepped executor."""
+
+    def __init__(self, context, method="ibvs", camera=SIM_CAMERA, goal=True, camera_info=True, sim_time=True, **params):
+        params.setdefault("input_qos", "reliable")
+        params.setdefault("control_rate_hz", RATE_HZ)
+        params.setdefault("log_throttle_s", 60.0)
+        overrides = [Parameter("use_sim_time", value=sim_time)]
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
+        self.node = ControllerNode(method, context=context, parameter_overrides=overrides)
+        self.io = rclpy_node(context, "harness")
+        self.camera = camera
+        self.features_pub = self.io.create_publisher(FeaturePoints, contract.FEATURES, contract.STREAM)
+        self.goal_pub = self.io.create_publisher(FeaturePoints, contract.GOAL_FEATURES, contract.LATCHED)
+        self.info_pub = self.io.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.LATCHED)
+        self.clock_pub = self.io.create_publisher(Clock, contract.CLOCK, contract.STREAM)
+        self.twists, self.statuses = [], []
+        twist_type = TwistStamped if params.get("twist_stamped", True) else Twist
+        self.io.create_subscription(twist_type, contract.CMD_TWIST, self.twists.append, contract.STREAM)
+        self.io.create_subscription(ControllerStatus, f"/{node_name(method)}/status", self.statuses.append, contract.STATUS_QOS)
+        self.step = Stepper(context, self.node, self.io)
+        self.step.until(lambda: self.features_pub.get_subscription_count() and self.twists_matched()
+                        and (self.clock_pub.get_subscription_count() or not sim_time), what="discovery")
+        if sim_time:
+            self.set_clock(T0_NS)
+        if camera_info:
+            self.info_pub.publish(camera.to_msg("camera_optical_frame"))
+        if goal:
+            x, y = camera.from_core(SCENE.goal_features)
+            self.goal_pub.publish(features_msg(FeaturePoints, x, y, SCENE.goal_depths))
+        if goal and camera_info:
+            self.step.until(lambda: self.last_status_code() == ControllerStatus.WAITING_FOR_FEATURES, what="ready status")
+
+    def twists_matched(self):
+        return all(sub.get_publisher_count() for sub in self.io.subscriptions if sub.topic_name != "/clock")
+
+    def last_status_code(self):
+        return self.statuses[-1].code if self.statuses else None
+
+    def set_clock(self, ns):
+        self.clock_pub.publish(Clock(clock=to_stamp(ns)))
+        self.step.until(lambda: self.node.get_clock().now().nanoseconds == ns, what=f"clock {ns}")
+
+    def send(self, x, y, depth=None, *, episode=0, iteration=0, stamp=T0_NS):
+        """Publish one feature message (image coordinates); return (twist (6,), status) answering it."""
+        n_twists, n_statuses = len(self.twists), len(self.statuses)
+        self.features_pub.publish(features_msg(FeaturePoints, x, y, depth, episode=episode, iteration=iteration, stamp_ns=stamp))
+        self.step.until(lambda: len(self.twists) > n_twists and len(self.statuses) > n_statuses
+                        and stamp_ns(self.statuses[-1].header.stamp) == stamp and self.statuses[-1].iteration == iteration,
+                        what="twist and status")
+        out = self.twists[-1]
+        return twist_array(out.twist if isinstance(out, TwistStamped) else out), self.statuses[-1]
+
+    def send_core(self, f, z, **kw):
+        x, y = self.camera.from_core(f)
+        return self.send(x, y, z, **kw)
+
+    def close(self):
+        self.step.close()
+
+
+def rclpy_node(context, name):
+    import rclpy
+
+    return rclpy.create_node(name, context=context)
+
+
+@pytest.fixture
+def context(ros_domain_id):
+    with private_context(ros_domain_id) as ctx:
+        yield ctx
+
+
+@pytest.fixture
+def harness(context, request):
+    made = []
+
+    def make(**kw):
+        made.append(Harness(context, **kw))
+        return made[-1]
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def core_twist(method, f, z, law_gains=None, state=None):
+    law = control.make_law(method, engine.scene_goal(SCENE), gains.load_gains(method) if law_gains is None else law_gains)
+    out = law(f[None], z[None], law.initial_state((1,)) if state is None else state)
+    return out.twist[0] * RATE_HZ
+
+
+# --- the twist is the law's --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", ["ibvs", "pcsh"])
+def test_twist_is_the_core_law_times_the_rate(harness, method):
+    h = harness(method=method, max_linear_speed=math.inf, max_angular_speed=math.inf)
+    f, z = start_features("t1", 30.0)
+    twist, status = h.send_core(f, z)
+    assert status.code == ControllerStatus.OK and status.method == method and status.message == ""
+    np.testing.assert_array_equal(twist, core_twist(method, f, z))
+    assert np.linalg.norm(twist) > 0
+    out = h.twists[-1]
+    assert stamp_ns(out.header.stamp) == T0_NS and out.header.frame_id == "camera_optical_frame"
+    assert status.error_px == pytest.approx(float(np.mean(np.linalg.norm(f - SCENE.goal_features, axis=-1))))
+
+
+@pytest.mark.parametrize("mode", ["goal", "initial"])
+def test_depth_modes_use_the_core_depth_estimate(harness, mode):
+    h = harness(method="ibvs", depth_mode=mode, max_linear_speed=math.inf, max_angular_speed=math.inf)
+    f0, z0 = start_features("t2", -0.5)
+    h.send_core(f0, z0, iteration=0, stamp=T0_NS)
+    f1, z1 = start_features("t2", -0.4)
+    twist, status = h.send_core(f1, z1, iteration=1, stamp=T0_NS + DT_NS)
+    assert status.code == ControllerStatus.OK
+    z_used = depth_estimate(mode, z1[None], z0[None], SCENE.goal_depth_m)[0]
+    np.testing.assert_array_equal(twist, core_twist("ibvs", f1, z_used))
+    assert not np.array_equal(twist, core_twist("ibvs", f1, z1))
+
+
+def test_goal_and_initial_modes_need_no_depth_after_the_first_message(harness):
+    h = harness(method="ibvs", depth_mode="goal")
+    f, _ = start_features()
+    x, y = SIM_CAMERA.from_core(f)
+    twist, status = h.send(x, y)  # no depth at all
+    assert status.code == ControllerStatus.OK and np.linalg.norm(twist) > 0
+
+
+def test_resent_measurement_is_answered_again_without_stepping_the_law(harness):
+    h = harness(method="pcsh")
+    f, z = start_features()
+    first, s1 = h.send_core(f, z)
+    again, s2 = h.send_core(f, z)
+    np.testing.assert_array_equal(first, again)
+    assert s1.code == s2.code == ControllerStatus.OK and len(h.twists) == 2
+
+
+# --- bad input: zero twist, a status, the node keeps running ---------------------------------------
+
+GOOD_F, GOOD_Z = start_features()
+GX, GY = SIM_CAMERA.from_core(GOOD_F)
+MALFORMED = {
+    "three points": (GX[:3], GY[:3], GOOD_Z[:3]),
+    "five points": (np.r_[GX, 1.0], np.r_[GY, 2.0], np.r_[GOOD_Z, 1.0]),
+    "u and v lengths differ": (GX, GY[:3], GOOD_Z),
+    "depth length differs": (GX, GY, GOOD_Z[:2]),
+    "nan in u": (np.r_[np.nan, GX[1:]], GY, GOOD_Z),
+    "inf in v": (GX, np.r_[GY[:3], np.inf], GOOD_Z),
+    "nan depth": (GX, GY, np.r_[GOOD_Z[:2], np.nan, GOOD_Z[3]]),
+    "point behind the camera": (GX, GY, np.r_[GOOD_Z[:3], -0.2]),
+    "point at depth zero": (GX, GY, np.r_[0.0, GOOD_Z[1:]]),
+    "no depth in mode true": (GX, GY, None),
+}
+
+
+@pytest.mark.parametrize("method", ["ibvs", "pcsh"])
+def test_malformed_input_gives_zero_twist_status_and_one_log_line(harness, method):
+    h = harness(method=method)
+    for i, (case, (x, y, depth)) in enumerate(MALFORMED.items()):
+        twist, status = h.send(x, y, depth, iteration=i, stamp=T0_NS)
+        assert status.code == ControllerStatus.MALFORMED_INPUT, case
+        assert np.array_equal(twist, np.zeros(6)), case
+        assert status.message, case
+    assert h.node.log_lines == 1  # rate-limited: one line for the whole burst (log_throttle_s = 60)
+    twist, status = h.send_core(GOOD_F, GOOD_Z, iteration=99)  # still alive and servoing
+    assert status.code == ControllerStatus.OK and np.linalg.norm(twist) > 0
+    assert all(np.all(np.isfinite(twist_array(t.twist))) for t in h.twists)
+
+
+def test_law_failure_gives_zero_twist_and_the_law_status(harness):
+    h = harness(method="ibvs")
+    x = np.full(4, 10.0)
+    twist, status = h.send(x, x, np.ones(4))  # four identical points: L has rank 2
+    assert status.code == ControllerStatus.LAW_FAILURE
+    assert status.law_status == control.LawStatus.SINGULAR_JACOBIAN
+    assert np.array_equal(twist, np.zeros(6))
+
+
+def test_waiting_for_goal_and_camera_info(harness):
+    h = harness(method="pcsh", goal=False, camera_info=False)
+    h.step.until(lambda: h.last_status_code() == ControllerStatus.WAITING_FOR_GOAL, what="waiting status")
+    twist, status = h.send(GX, GY, GOOD_Z)
+    assert status.code == ControllerStatus.WAITING_FOR_GOAL and np.array_equal(twist, np.zeros(6))
+    x, y = SIM_CAMERA.from_core(SCENE.goal_features)
+    h.goal_pub.publish(features_msg(FeaturePoints, x, y, SCENE.goal_depths))
+    h.step.until(lambda: h.last_status_code() == ControllerStatus.WAITING_FOR_CAMERA_INFO, what="camera info status")
+    twist, status = h.send(GX, GY, GOOD_Z, iteration=1)
+    assert status.code == ControllerStatus.WAITING_FOR_CAMERA_INFO and np.array_equal(twist, np.zeros(6))
+    h.info_pub.publish(SIM_CAMERA.to_msg("camera_optical_frame"))
+    h.step.until(lambda: h.last_status_code() == ControllerStatus.WAITING_FOR_FEATURES, what="ready status")
+    twist, status = h.send(GX, GY, GOOD_Z, iteration=2)
+    assert status.code == ControllerStatus.OK
+
+
+# --- stale input ----------------------------------------------------------------------------------
+
+def test_features_older_than_the_timeout_are_stale(harness):
+    h = harness(method="ibvs", command_timeout_s=0.25)
+    h.set_clock(T0_NS + 300_000_000)
+    twist, status = h.send(GX, GY, GOOD_Z, stamp=T0_NS)  # 0.3 s old
+    assert status.code == ControllerStatus.STALE_INPUT and np.array_equal(twist, np.zeros(6))
+    twist, status = h.send(GX, GY, GOOD_Z, iteration=1, stamp=T0_NS + 200_000_000)  # 0.1 s old
+    assert status.code == ControllerStatus.OK and np.linalg.norm(twist) > 0
+
+
+def test_silence_longer_than_the_timeout_gives_one_zero_twist(harness):
+    h = harness(method="pcsh", command_timeout_s=0.25)
+    twist, status = h.send(GX, GY, GOOD_Z)
+    assert status.code == ControllerStatus.OK
+    n = len(h.twists)
+    for ms in (100, 200, 400, 600, 800):  # simulated time passes, no features
+        h.clock_pub.publish(Clock(clock=to_stamp(T0_NS + ms * 1_000_000)))
+        h.step.spin_for(0.05)
+    h.step.until(lambda: len(h.twists) > n, what="stale twist")
+    h.step.spin_for(0.2)
+    assert len(h.twists) == n + 1  # exactly one, then the node keeps waiting
+    assert np.array_equal(twist_array(h.twists[-1].twist), np.zeros(6))
+    stale = [s for s in h.statuses if s.code == ControllerStatus.STALE_INPUT]
+    assert len(stale) == 1 and stamp_ns(stale[0].header.stamp) > T0_NS + 250_000_000
+    twist, status = h.send(GX, GY, GOOD_Z, iteration=1, stamp=T0_NS + 800_000_000)
+    assert status.code == ControllerStatus.OK and np.linalg.norm(twist) > 0
+
+
+# --- output: limits, frame, Twist, halt ----------------------------------------------------------
+
+def test_velocity_limits_saturate_and_keep_the_direction(harness):
+    h = harness(method="ibvs", max_linear_speed=0.01, max_angular_speed=0.02)
+    f, z = start_features("t3", 30.0)
+    twist, status = h.send_core(f, z)
+    free = core_twist("ibvs", f, z)
+    assert np.linalg.norm(free[:3]) > 0.01 or np.linalg.norm(free[3:]) > 0.02
+    assert np.linalg.norm(twist[:3]) <= 0.01 * (1 + 1e-12) and np.linalg.norm(twist[3:]) <= 0.02 * (1 + 1e-12)
+    cos = twist @ free / (np.linalg.norm(twist) * np.linalg.norm(free))
+    assert cos == pytest.approx(1.0, abs=1e-12)
+    assert status.code == ControllerStatus.OK and "saturated" in status.message
+
+
+def test_saturate_is_a_uniform_scale():
+    xi = np.array([0.3, -0.4, 0.0, 0.0, 2.0, 0.0])
+    out, scale = saturate(xi, 0.25, 1.0)
+    assert scale == pytest.approx(0.5) and np.allclose(out, xi * 0.5)
+    assert saturate(xi, math.inf, math.inf)[1] == 1.0
+
+
+def test_plain_twist_output_and_output_frame(context):
+    h = Harness(context, method="pcsh", twist_stamped=False)
+    try:
+        twist, status = h.send(GX, GY, GOOD_Z)
+        assert isinstance(h.twists[-1], Twist) and status.code == ControllerStatus.OK
+        assert np.linalg.norm(twist) > 0
+    finally:
+        h.close()
+    h = Harness(context, method="pcsh", output_frame="tool0_camera_optical")
+    try:
+        h.send(GX, GY, GOOD_Z)
+        assert h.twists[-1].header.frame_id == "tool0_camera_optical"
+    finally:
+        h.close()
+
+
+def test_success_halts_with_zero_twist_until_the_next_episode(harness):
+    h = harness(method="ibvs")
+    f = SCENE.goal_features + 0.3  # mean error 0.42 px < 1 px
+    twist, status = h.send_core(f, SCENE.goal_depths, episode=3, iteration=10)
+    assert status.code == ControllerStatus.HALTED_SUCCESS and np.array_equal(twist, np.zeros(6))
+    twist, status = h.send_core(GOOD_F, GOOD_Z, episode=3, iteration=11)
+    assert status.code == ControllerStatus.HALTED_SUCCESS and np.array_equal(twist, np.zeros(6))
+    twist, status = h.send_core(GOOD_F, GOOD_Z, episode=4, iteration=0)
+    assert status.code == ControllerStatus.OK and np.linalg.norm(twist) > 0
+
+
+# --- intrinsics ------------------------------------------------------------------------------------
+
+ANISOTROPIC = Intrinsics(fx=780.0, fy=700.0, cx=320.5, cy=241.25)
+
+
+@pytest.mark.parametrize("method", ["ibvs", "pcsh"])
+def test_camera_info_with_fx_not_fy_and_offset_principal_point(harness, method):
+    """The same geometry seen by an anisotropic, off-centre camera gives the square-pixel twist."""
+    h = harness(method=method, camera=ANISOTROPIC, max_linear_speed=math.inf, max_angular_speed=math.inf)
+    f, z = start_features("t4", 40.0)
+    x, y = ANISOTROPIC.from_core(f)
+    assert not np.allclose(x, f[:, 0]) and not np.allclose(y, f[:, 1])
+    twist, status = h.send(x, y, z)
+    assert status.code == ControllerStatus.OK
+    np.testing.assert_allclose(twist, core_twist(method, f, z), rtol=1e-9, atol=1e-12)
+
+
+def test_intrinsics_conversion_round_trip():
+    f = np.array([[-100.0, 50.0], [0.0, 0.0], [3.5, -7.25]])
+    x, y = ANISOTROPIC.from_core(f)
+    np.testing.assert_allclose(ANISOTROPIC.to_core(x, y), f, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(x, f[:, 0] + 320.5)
+    with pytest.raises(ValueError, match="fx and fy"):
+        Intrinsics(fx=0.0, fy=1.0)
+
+
+# --- parameters ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name, value, words", [
+    ("control_rate_hz", -1.0, "control_rate_hz"),
+    ("depth_mode", "estimated", "one of true, goal, initial"),
+    ("gains", [0.1, 0.2], "length 0 or 6"),
+    ("max_linear_speed", 0.0, "> 0"),
+    ("command_timeout_s", math.nan, "command_timeout_s"),
+    ("control_rate_hz", 30, "expected a double"),
+])
+def test_invalid_parameters_are_refused_with_their_name_and_range(context, name, value, words):
+    with pytest.raises(ParameterError, match=words):
+        ControllerNode("ibvs", context=context, parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_goal_from_parameters(harness):
+    x, y = SIM_CAMERA.from_core(SCENE.goal_features)
+    h = harness(method="ibvs", goal=False, goal_u=list(x), goal_v=list(y), goal_depth=list(SCENE.goal_depths))
+    h.step.until(lambda: h.last_status_code() == ControllerStatus.WAITING_FOR_FEATURES, what="ready status")
+    twist, status = h.send(GX, GY, GOOD_Z)
+    assert status.code == ControllerStatus.OK
+
+
+# --- a camera at a fixed rate ----------------------------------------------------------------------
+
+class FixedRateCamera:
+    """A stand-in camera pipeline: a wall-clock timer publishes the features of the current pose in
+    the image coordinates of ``camera`` and applies the latest twist over one period (as an arm does)."""
+
+    def __init__(self, node, camera: Intrinsics, rate_hz: float, start_pose: np.ndarray, scene: Scene):
+        self.node, self.camera, self.rate_hz, self.scene = node, camera, rate_hz, scene
+        self.T = start_pose.copy()
+        self.k = 0
+        self.stamps = []
+        self.twists = {}
+        self.late = 0
+        self.errors = []
+        self.pub = node.create_publisher(FeaturePoints, contract.FEATURES, contract.SENSOR)
+        node.create_subscription(TwistStamped, contract.CMD_TWIST, self._on_twist, contract.STREAM)
+        self.timer = node.create_timer(1.0 / rate_hz, self._tick)
+        self.timer.cancel()
+
+    def _on_twist(self, msg):
+        self.twists[stamp_ns(msg.header.stamp)] = twist_array(msg.twist)
+
+    def _tick(self):
+        if self.k:
+            twist = self.twists.get(self.stamps[-1])
+            if twist is None:
+                self.late += 1
+                twist = np.zeros(6)
+            self.T = self.T @ se3_exp(twist[None] / self.rate_hz)
+        X_c = camera_points(self.T, self.scene.target_points)
+        f = project(X_c, self.scene.focal_px)[0]
+        self.errors.append(float(np.mean(np.linalg.norm(f - self.scene.goal_features, axis=-1))))
+        now = self.node.get_clock().now().nanoseconds
+        self.stamps.append(now)
+        x, y = self.camera.from_core(f)
+        self.pub.publish(features_msg(FeaturePoints, x, y, X_c[0, :, 2], iteration=self.k, stamp_ns=now))
+        self.k += 1
+
+
+@pytest.mark.parametrize("method", ["ibvs", "pcsh"])
+def test_fixed_rate_camera_with_anisotropic_intrinsics_converges_as_in_lockstep(harness, method):
+    """Wall clock, best-effort input at 40 Hz from a camera with fx != fy and cx, cy != 0: the trajectory
+    is the batch (= lockstep) engine's, noise-free, with the same success iteration.
+
+    t4 because its episodes are stable under round-off for both laws (PC&SH on t1 and t2 amplifies a
+    1e-12 m perturbation to pixels within ten iterations, so only a bit-exact replay matches there)."""
+    rate = 40.0
+    scene = Scene(focal_px=ANISOTROPIC.fx)
+    task, value = ("t4", 40.0)
+    start = tasks.start_pose(task, np.array([value]), scene)
+    law = control.make_law(method, engine.scene_goal(scene), gains.load_gains(method))
+    ref = engine.run(law, start, np.zeros(1, np.uint64), np.zeros(1), "true", scene, HaltCriteria(), record=True)
+    assert ref.halt[0] == Halt.SUCCESS
+    K = int(ref.iterations[0])
+
+    h = harness(method=method, camera=ANISOTROPIC, sim_time=False, input_qos="sensor_data", control_rate_hz=rate,
+                max_linear_speed=math.inf, max_angular_speed=math.inf, success_px=0.0)
+    cam = FixedRateCamera(h.io, ANISOTROPIC, rate, start, scene)
+    h.step.until(lambda: cam.pub.get_subscription_count() > 0, what="camera discovery")
+    cam.timer.reset()
+    h.step.until(lambda: cam.k > K, timeout=K / rate + 10.0, what=f"{K + 1} frames")
+    cam.timer.cancel()
+    assert cam.late == 0, "a twist missed its frame: the trajectory is no longer comparable"
+    errors = np.array(cam.errors[:K + 1])
+    ref_errors = np.mean(np.linalg.norm(ref.trajectory.features_true[:K + 1, 0] - scene.goal_features, axis=-1), axis=-1)
+    np.testing.assert_allclose(errors, ref_errors, rtol=1e-7, atol=1e-7)
+    assert errors[K] < 1.0 <= errors[K - 1]  # success at the same iteration

@@ -1,0 +1,194 @@
+"""The graph engine: nodes in separate processes, lockstep, several workers each on its own ROS domain.
+
+It gives the batch engine's results (same iterations and halt reasons, metrics within 1e-9) for every
+method with noise; a node killed in an episode ends that episode as node_died and the next one runs;
+the bag of a finished episode survives a later kill; every node it started is gone when it returns,
+also after Ctrl-C of the CLI.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from vs_core.control import LAWS
+from vs_core.halt import HaltCriteria
+from vs_metrics import replay
+from vs_metrics.bag import bag_name
+from vs_orchestrator import batch, graph
+from vs_orchestrator.config import Episode
+
+ROOT = Path(__file__).resolve().parents[1]
+METRICS = graph.METRIC_NAMES[1:]
+
+
+def grid(methods, depth_modes, cells, trials=1):
+    return [Episode(m, t, v, n, d, trial) for m in methods for d in depth_modes for (t, v, n) in cells
+            for trial in range(trials if n > 0 else 1)]
+
+
+def node_processes_under(path: Path) -> list[int]:
+    """Pids of live node processes whose params file is under ``path``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                state = (entry / "stat").read_text().split(") ", 1)[1][0]
+            except OSError:
+                continue
+            if str(path) in cmdline and "--params-file" in cmdline and state != "Z":
+                pids.append(int(entry.name))
+    return pids
+
+
+def test_graph_engine_matches_the_batch_engine_for_every_method(tmp_path):
+    """Two workers, each with its own domain and its own sim, metrics and controller processes."""
+    methods = sorted(LAWS)
+    assert {"ibvs", "pcsh"} <= set(methods)
+    episodes = grid(methods, ["true", "goal", "initial"], [("t1", 90.0, 0.0), ("t1", 90.0, 0.5), ("t4", 40.0, 0.5)])
+    episodes += grid(methods, ["true"], [("t2", -0.5, 0.3), ("t3", 20.0, 0.4)])
+    started = []
+    options = graph.GraphOptions(workers=2, bag_dir=tmp_path / "bags", log_dir=tmp_path / "logs",
+                                 on_event=lambda w, e, d: started.append((w, d["processes"])) if e == "started" else None)
+    rows = graph.run_episodes(episodes, 11, options=options)
+    ref = batch.run_episodes(episodes, 11)
+    assert [tuple(r[k] for k in batch.COLUMNS[:7]) for r in rows] == [tuple(r[k] for k in batch.COLUMNS[:7]) for r in ref]
+    mismatches = [(ep, g["iterations"], b["iterations"], g["halt_reason"], b["halt_reason"])
+                  for ep, g, b in zip(episodes, rows, ref)
+                  if (g["iterations"], g["halt_reason"]) != (b["iterations"], b["halt_reason"])]
+    assert not mismatches
+    worst = max(abs(g[k] - b[k]) for g, b in zip(rows, ref) for k in METRICS)
+    assert worst <= 1e-9, worst
+    assert len({r["halt_reason"] for r in ref}) > 1  # the grid is not trivial
+    assert {w for w, _ in started} == {0, 1}  # both workers ran
+    domains = {p.env["ROS_DOMAIN_ID"] for _, procs in started for p in procs.values()}
+    assert len(domains) == 2
+    for _, procs in started:
+        for p in procs.values():
+            assert not p.alive, p.describe()
+            assert Path(p.argv[0]).parent.name in ("vs_sim", "vs_metrics", "vs_controllers")  # the installed files
+    assert node_processes_under(tmp_path) == []
+    bags = sorted(p.name for p in (tmp_path / "bags").iterdir())
+    assert bags == sorted(bag_name(e.method, e.task, e.value, e.noise_px, e.depth_mode, e.trial) for e in episodes)
+
+
+LONG = HaltCriteria(success_px=1e-9, steady_px=1e-12, max_iterations=1200)
+
+
+@pytest.mark.parametrize("role", ["controller", "sim", "metrics"])
+def test_a_node_that_dies_ends_its_episode_as_node_died(tmp_path, role):
+    """Every episode runs 1200 steps; the node ``role`` is killed (SIGKILL) 0.3 s into episode 1."""
+    episodes = [Episode("ibvs", "t3", 20.0, 0.0, "true", 0), Episode("ibvs", "t1", 30.0, 0.2, "true", 0),
+                Episode("ibvs", "t4", 40.0, 0.0, "true", 0)]
+    procs = {}
+    killed = []
+
+    def on_event(worker, event, details):
+        if event == "started":
+            procs.update(details["processes"])
+        if event == "episode" and details["index"] == 0:
+            def kill():
+                time.sleep(0.3)
+                killed.append(procs[role].pid)
+                os.kill(procs[role].pid, signal.SIGKILL)
+            threading.Thread(target=kill, daemon=True).start()
+
+    bag_dir = tmp_path / "bags"
+    options = graph.GraphOptions(workers=1, bag_dir=bag_dir, log_dir=tmp_path / "logs", on_event=on_event)
+    t0 = time.monotonic()
+    rows = graph.run_episodes(episodes, 0, criteria=LONG, options=options)
+    assert time.monotonic() - t0 < 60
+    assert killed
+    ref = batch.run_episodes(episodes, 0, criteria=LONG)
+    died = rows[1]
+    assert died["halt_reason"] == "node_died"
+    if role == "metrics":
+        assert died["iterations"] == 0 and np.isnan(died["final_error_px"])
+    else:
+        assert 0 < died["iterations"] < LONG.max_iterations
+    for i in (0, 2):
+        assert (rows[i]["halt_reason"], rows[i]["iterations"]) == (ref[i]["halt_reason"], ref[i]["iterations"])
+    # Episode 0's bag is complete and closed although its metrics node may have been killed since.
+    bag = replay.read_bag(bag_dir / bag_name("ibvs", "t3", 20.0, 0.0, "true", 0))
+    assert replay.recorded_result(bag)["iterations"] == ref[0]["iterations"]
+    assert replay.recompute(bag) == replay.recorded_result(bag)
+    assert node_processes_under(tmp_path) == []
+
+
+def _cli(*args, **kw):
+    return [str(ROOT / ".venv" / "bin" / "vs-orchestrate"), *args]
+
+
+def test_cli_sweep_and_episode_with_the_graph_engine(tmp_path):
+    config = {"name": "graph-cli", "base_seed": 5, "methods": ["ibvs", "pcsh"], "tasks": {"t1": [60], "t3": [20]},
+              "noise_px": [0.3], "depth_modes": ["true"], "trials": 1, "max_iterations": 300}
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(config))
+    out = tmp_path / "out"
+    done = subprocess.run(_cli("sweep", "--engine", "graph", "--config", str(tmp_path / "sweep.yaml"), "--out", str(out),
+                               "--workers", "2", "--no-report", "--no-progress"),
+                          capture_output=True, text=True, timeout=180, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    graph_rows = pd.read_csv(out / "results.csv", dtype={"depth_mode": str})
+    subprocess.run(_cli("sweep", "--engine", "batch", "--config", str(tmp_path / "sweep.yaml"), "--out",
+                        str(tmp_path / "batch"), "--workers", "1", "--no-report", "--no-progress"),
+                   check=True, capture_output=True, timeout=120, cwd=tmp_path)
+    batch_rows = pd.read_csv(tmp_path / "batch" / "results.csv", dtype={"depth_mode": str})
+    assert list(graph_rows.columns) == list(batch_rows.columns)
+    assert list(batch.COLUMNS) == [c for c in graph_rows.columns if c in batch.COLUMNS]
+    pd.testing.assert_frame_equal(graph_rows[list(batch.COLUMNS[:7]) + ["iterations", "halt_reason"]],
+                                  batch_rows[list(batch.COLUMNS[:7]) + ["iterations", "halt_reason"]])
+    assert np.max(np.abs(graph_rows[list(METRICS)].to_numpy() - batch_rows[list(METRICS)].to_numpy())) <= 1e-9
+    assert len(list((out / "bags").iterdir())) == 4
+    assert node_processes_under(tmp_path) == []
+
+    one = subprocess.run(_cli("episode", "--engine", "graph", "--method", "pcsh", "--task", "t3", "--value", "20",
+                              "--noise", "0.3", "--seed", "5", "--json"),
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert one.returncode == 0, one.stderr
+    row = json.loads(one.stdout.splitlines()[-1])
+    ref = batch_rows[(batch_rows.method == "pcsh") & (batch_rows.task == "t3")].iloc[0]
+    assert (row["iterations"], row["halt_reason"]) == (ref["iterations"], ref["halt_reason"])
+    assert (tmp_path / "bags" / bag_name("pcsh", "t3", 20.0, 0.3, "true", 0) / "metadata.yaml").is_file()
+
+
+def test_ctrl_c_stops_every_node_of_a_graph_sweep(tmp_path):
+    config = {"name": "graph-ctrl-c", "methods": ["ibvs"], "tasks": {"t1": "default"}, "noise_px": [0.5],
+              "depth_modes": ["true"], "trials": 50, "max_iterations": 300}
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(config))
+    out = tmp_path / "out"
+    cli = subprocess.Popen(_cli("sweep", "--engine", "graph", "--config", str(tmp_path / "sweep.yaml"), "--out", str(out),
+                                "--workers", "2", "--no-report", "--no-progress"),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 60
+        while len(node_processes_under(tmp_path)) < 6 and time.monotonic() < deadline and cli.poll() is None:
+            time.sleep(0.1)
+        nodes = node_processes_under(tmp_path)
+        assert len(nodes) >= 6, "two workers with three nodes each did not come up"
+        while not list((out / "bags").glob("*/metadata.yaml")) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        os.killpg(cli.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole foreground group
+        _, err = cli.communicate(timeout=60)
+    finally:
+        if cli.poll() is None:
+            os.killpg(cli.pid, signal.SIGKILL)
+            cli.wait()
+    assert cli.returncode == 130, err
+    assert "interrupted" in err
+    deadline = time.monotonic() + 10
+    while node_processes_under(tmp_path) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert node_processes_under(tmp_path) == []
+    for pid in nodes:
+        assert not Path(f"/proc/{pid}").exists() or (Path(f"/proc/{pid}/stat").read_text().split(") ", 1)[1][0] == "Z")

@@ -1,0 +1,214 @@
+"""The metrics node in-process with the simulator and a controller (lockstep): its result is the batch
+engine's, every message of the episode is in its bag with its stamp, both bag readers decode the bag,
+and the metrics recomputed from the bag equal the recorded result. A law failure reported by the
+controller's status halts the episode with the law's reason.
+"""
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
+from vs_interfaces.msg import ControllerStatus, EpisodeInfo, EpisodeProgress, EpisodeResult, FeaturePoints
+from vs_interfaces.srv import StartEpisode
+
+from ros_helpers import Stepper, private_context
+from vs_controllers.controller_node import ControllerNode
+from vs_core import control, engine, gains, tasks
+from vs_core.halt import Halt, HaltCriteria
+from vs_core.noise import episode_seed
+from vs_core.scene import Scene
+from vs_graph import contract
+from vs_graph.convert import fill_twist, stamp_ns, to_stamp
+from vs_metrics import replay
+from vs_metrics.bag import bag_name
+from vs_metrics.episode import EpisodeMetrics
+from vs_metrics.metrics_node import MetricsNode
+from vs_sim.sim_node import SimNode
+
+SCENE = Scene()
+RATE = 32.0
+METRIC_FIELDS = engine.METRICS[1:]
+
+
+@pytest.fixture
+def context(ros_domain_id):
+    with private_context(ros_domain_id) as ctx:
+        yield ctx
+
+
+def test_episode_metrics_replays_the_batch_engine():
+    """Feeding the engine's recorded trajectory to EpisodeMetrics gives the engine's row exactly."""
+    for method, task, value, noise in (("ibvs", "t3", 20.0, 0.5), ("pcsh", "t1", 90.0, 0.2), ("ibvs", "t2", 0.9, 0.0)):
+        law = control.make_law(method, engine.scene_goal(SCENE), gains.load_gains(method))
+        seed = episode_seed(0, method, task, value, noise, "true", 0)
+        res = engine.run(law, tasks.start_pose(task, np.array([value])), np.array([seed], np.uint64), np.array([noise]),
+                         "true", SCENE, record=True)
+        tr = res.trajectory
+        m = EpisodeMetrics(HaltCriteria(), SCENE.goal_features)
+        for k in range(tr.poses.shape[0]):
+            X_c = np.linalg.inv(tr.poses[k, 0]) @ np.c_[SCENE.target_points, np.ones(4)].T
+            if m.observe(tr.features_measured[k, 0], tr.features_true[k, 0], X_c[2], tr.poses[k, 0]) != Halt.RUNNING:
+                break
+        assert m.row() == res.row(0), (method, task)
+
+
+class Graph:
+    """Sim (lockstep, waits for the metrics), a controller (or a stand-in) and the metrics node, and a
+    probe that records every message on the episode's topics, all on one stepped executor."""
+
+    def __init__(self, context, bag_dir, method="ibvs", controller=True):
+        self.sim = SimNode(context=context, parameter_overrides=[
+            Parameter("lockstep", value=True), Parameter("rate_hz", value=RATE), Parameter("wait_for_metrics", value=True)])
+        self.metrics = MetricsNode(context=context, parameter_overrides=[
+            Parameter("bag_dir", value=str(bag_dir)), Parameter("status_topic", value="controller/status")])
+        nodes = [self.sim, self.metrics]
+        if controller:
+            self.controller = ControllerNode(method, "controller", context=context, parameter_overrides=[
+                Parameter("use_sim_time", value=True), Parameter("input_qos", value="reliable"),
+                Parameter("control_rate_hz", value=RATE), Parameter("max_linear_speed", value=math.inf),
+                Parameter("max_angular_speed", value=math.inf)])
+            nodes.append(self.controller)
+        self.probe = rclpy.create_node("probe", context=context)
+        self.seen = defaultdict(list)
+        for msg_type, topic, qos in ((EpisodeInfo, "/episode", contract.LATCHED),
+                                     (FeaturePoints, "/features", contract.STREAM),
+                                     (FeaturePoints, "/features_true", contract.STREAM),
+                                     (PoseStamped, "/camera_pose", contract.STREAM),
+                                     (TwistStamped, "/cmd_twist", contract.STREAM),
+                                     (ControllerStatus, "/controller/status", contract.STATUS_QOS),
+                                     (EpisodeProgress, "/episode_progress", contract.STREAM),
+                                     (EpisodeResult, "/episode_result", contract.RESULTS),
+                                     (Clock, "/clock", contract.STREAM)):
+            self.probe.create_subscription(msg_type, topic, lambda m, t=topic: self.seen[t].append(m), qos)
+        self.start = self.probe.create_client(StartEpisode, contract.START_EPISODE)
+        self.step = Stepper(context, *nodes, self.probe)
+        self.step.until(self.start.service_is_ready, what="start_episode service")
+        if controller:
+            self.step.until(lambda: self.controller._law is not None, what="controller ready")
+
+    def run(self, timeout=30.0, **fields):
+        n = len(self.metrics.results)
+        future = self.start.call_async(StartEpisode.Request(**fields))
+        self.step.until(future.done, what="start response")
+        assert future.result().accepted, future.result().message
+        self.step.until(lambda: len(self.metrics.results) > n and self.seen["/episode_result"], timeout, "episode result")
+        return self.metrics.results[-1]
+
+    def close(self):
+        self.step.close()
+
+
+def stamp_of(topic, msg):
+    if topic == "/clock":
+        return stamp_ns(msg.clock)
+    return stamp_ns(msg.header.stamp)
+
+
+@pytest.mark.parametrize("method, task, value, noise", [("ibvs", "t3", 20.0, 0.5), ("pcsh", "t4", 40.0, 0.3)])
+def test_bag_round_trip(context, tmp_path, method, task, value, noise):
+    g = Graph(context, tmp_path / "bags", method)
+    try:
+        seed = episode_seed(3, method, task, value, noise, "true", 1)
+        result = g.run(episode=0, method=method, task=task, value=value, noise_px=noise, depth_mode="true", trial=1,
+                       base_seed=3, seed=seed, max_iterations=300)
+        g.step.spin_for(0.2)  # anything published after the halt would show up now
+    finally:
+        g.close()
+
+    # The result is the batch engine's.
+    law = control.make_law(method, engine.scene_goal(SCENE), gains.load_gains(method))
+    ref = engine.run(law, tasks.start_pose(task, np.array([value])), np.array([seed], np.uint64), np.array([noise]),
+                     "true", SCENE).row(0)
+    assert (result.iterations, result.halt_reason) == (ref["iterations"], ref["halt_reason"])
+    for name in METRIC_FIELDS:
+        assert getattr(result, name) == pytest.approx(ref[name], rel=0, abs=1e-9), name
+    assert (result.method, result.task, result.value, result.noise_px, result.trial, result.seed) == (method, task, value, noise, 1, 3)
+
+    # The bag: rosbag2 layout, every message of the episode with its stamp, nothing else.
+    path = tmp_path / "bags" / bag_name(method, task, value, noise, "true", 1)
+    assert (path / "metadata.yaml").is_file() and len(list(path.glob("*.mcap"))) == 1
+    bag = replay.read_bag(path)
+    stamps = [stamp_ns(m.header.stamp) for m in g.seen["/features_true"]]
+    K = result.iterations
+    assert len(stamps) == K + 1 and [m.iteration for m in g.seen["/features_true"]] == list(range(K + 1))
+    for topic in ("/features", "/features_true", "/camera_pose", "/clock", "/episode_progress", "/cmd_twist",
+                  "/controller/status"):
+        allowed = stamps if topic not in ("/cmd_twist", "/controller/status") else stamps[:-1]
+        expected = [m for m in g.seen[topic] if stamp_of(topic, m) in allowed]
+        if topic == "/controller/status":
+            expected = [m for m in expected if m.episode == 0]
+        recorded = bag[topic]
+        assert len(recorded) == len(expected) == len(allowed), topic
+        for (timestamp, got), want in zip(recorded, expected):
+            assert timestamp == stamp_of(topic, want), topic
+            assert as_rclpy(got, type(want)) == want, topic
+    for topic in ("/episode", "/goal_features", "/camera_info", "/episode_result"):
+        assert len(bag[topic]) == 1, topic
+    assert bag["/episode"][0][0] == stamps[0] and bag["/episode_result"][0][0] == stamps[-1]
+    assert as_rclpy(bag["/episode_result"][0][1], EpisodeResult) == result
+
+    # Both readers decode every message, custom types included, from the bag alone.
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    decoded = defaultdict(list)
+    with next(path.glob("*.mcap")).open("rb") as fh:
+        for _, channel, message, ros_msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            decoded[channel.topic].append((message.log_time, ros_msg))
+    assert {t: len(v) for t, v in decoded.items()} == {t: len(v) for t, v in bag.items()}
+    for (t1, a), (t2, b) in zip(decoded["/features"], bag["/features"]):
+        assert t1 == t2 and list(a.u) == list(b.u) and a.iteration == b.iteration
+    assert decoded["/episode_result"][0][1].halt_reason == result.halt_reason
+
+    # Recomputing the metrics from the bag gives the recorded result.
+    assert replay.recompute(bag) == replay.recorded_result(bag)
+
+
+def as_rclpy(rosbags_msg, msg_type):
+    """A rosbags-decoded message as the rclpy message it encodes (rclpy messages compare field by field;
+    CDR bytes do not compare: rclpy leaves its alignment padding uninitialised)."""
+    from vs_metrics.bag import project_typestore, ros_type_name
+
+    return deserialize_message(bytes(project_typestore().serialize_cdr(rosbags_msg, ros_type_name(msg_type))), msg_type)
+
+
+def test_a_law_failure_status_halts_the_episode(context, tmp_path):
+    """A stand-in controller answers measurement 3 with LAW_FAILURE / NO_VALID_DECOMPOSITION."""
+    g = Graph(context, tmp_path / "bags", controller=False)
+    twist_pub = g.probe.create_publisher(TwistStamped, contract.CMD_TWIST, contract.STREAM)
+    status_pub = g.probe.create_publisher(ControllerStatus, "/controller/status", contract.STATUS_QOS)
+
+    def answer(msg):
+        twist = TwistStamped()
+        twist.header.stamp = msg.header.stamp
+        fill_twist(twist.twist, np.zeros(6) if msg.iteration >= 3 else np.full(6, 1e-3))
+        failed = msg.iteration == 3
+        status = ControllerStatus(code=ControllerStatus.LAW_FAILURE if failed else ControllerStatus.OK,
+                                  law_status=control.LawStatus.NO_VALID_DECOMPOSITION if failed else 0,
+                                  method="kd", episode=msg.episode, iteration=msg.iteration)
+        status.header.stamp = msg.header.stamp
+        twist_pub.publish(twist)
+        status_pub.publish(status)
+
+    g.probe.create_subscription(FeaturePoints, contract.FEATURES, answer, contract.STREAM)
+    try:
+        g.step.until(lambda: twist_pub.get_subscription_count() >= 2 and status_pub.get_subscription_count() >= 1,
+                     what="discovery")
+        result = g.run(episode=5, method="kd", task="t1", value=90.0, noise_px=0.0, depth_mode="goal", trial=0,
+                       base_seed=0, seed=1, max_iterations=300)
+        g.step.spin_for(0.2)
+    finally:
+        g.close()
+    assert (result.halt_reason, result.iterations) == ("no_valid_decomposition", 3)
+    assert g.seen["/episode_progress"][-1].halt_reason == "no_valid_decomposition"
+    bag = replay.read_bag(tmp_path / "bags" / bag_name("kd", "t1", 90.0, 0.0, "goal", 0))
+    assert [m.iteration for _, m in bag["/features"]] == [0, 1, 2, 3]  # not the measurement 4 it let through
+    assert len(bag["/cmd_twist"]) == len(bag["/controller/status"]) == 4
+    assert replay.recompute(bag) == replay.recorded_result(bag)

@@ -1,0 +1,164 @@
+"""Resumable sweeps: chunking, the results store, resume after a kill, process pool and Dask agree."""
+
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+import yaml
+
+from vs_orchestrator import batch, report, sweep, tables
+from vs_orchestrator.config import parse
+
+GRID = {
+    "name": "small",
+    "methods": ["ibvs", "pcsh"],
+    "tasks": {"t1": [30, 170], "t2": [-0.5, 0.5], "t3": [40]},
+    "noise_px": [0.0, 0.5],
+    "depth_modes": [True, "goal"],
+    "trials": 3,
+}
+
+
+def config(**change):
+    return parse({**GRID, **change})
+
+
+def quiet(_msg):
+    pass
+
+
+def test_chunks_partition_the_episodes_within_one_method_and_depth_mode():
+    cfg = config()
+    eps = cfg.episodes()
+    todo = [i for i in range(len(eps)) if i % 7 != 3]
+    chunks = sweep.plan_chunks(eps, todo, 5)
+    assert sorted(i for c in chunks for i in c) == todo
+    for c in chunks:
+        assert 1 <= len(c) <= 5 and c == sorted(c)
+        assert len({(eps[i].method, eps[i].depth_mode) for i in c}) == 1
+
+
+def test_results_do_not_depend_on_chunking_or_workers(tmp_path):
+    cfg = config()
+    a = sweep.run_sweep(cfg, tmp_path / "a", workers=1, chunk_size=16, progress=False, log=quiet)
+    b = sweep.run_sweep(cfg, tmp_path / "b", workers=2, chunk_size=1000, progress=False, log=quiet)
+    assert a.executor == "in-process" and b.executor.startswith("process pool")
+    pd.testing.assert_frame_equal(a.results, b.results)
+    assert list(a.results.columns) == list(batch.COLUMNS) and len(a.results) == len(cfg.episodes())
+    # The rows are those of batch.run_episodes over the whole grid in one call.
+    direct = pd.DataFrame(batch.run_episodes(cfg.episodes(), cfg.base_seed, cfg.scene, cfg.criteria),
+                          columns=list(batch.COLUMNS))
+    pd.testing.assert_frame_equal(a.results, direct, check_dtype=False)
+
+
+def test_rerun_of_a_finished_sweep_runs_nothing_and_a_changed_grid_is_refused(tmp_path):
+    cfg = config()
+    first = sweep.run_sweep(cfg, tmp_path, workers=1, progress=False, log=quiet)
+    again = sweep.run_sweep(cfg, tmp_path, workers=1, progress=False, log=quiet)
+    assert again.episodes_run == 0 and again.episodes_resumed == len(first.results)
+    pd.testing.assert_frame_equal(first.results, again.results)
+    with pytest.raises(sweep.PlanMismatch, match="--restart"):
+        sweep.run_sweep(config(trials=4), tmp_path, workers=1, progress=False, log=quiet)
+    fresh = sweep.run_sweep(config(trials=4), tmp_path, workers=1, progress=False, restart=True, log=quiet)
+    assert fresh.episodes_run == len(config(trials=4).episodes())
+
+
+def test_merge_refuses_a_duplicated_or_missing_episode(tmp_path):
+    cfg = config(methods=["ibvs"])
+    sweep.run_sweep(cfg, tmp_path, workers=1, chunk_size=8, progress=False, log=quiet)
+    store = sweep.Store(tmp_path)
+    parts = store.parts()
+    n = len(cfg.episodes())
+    dup = pd.read_parquet(parts[0]).head(1)
+    dup.to_parquet(store.dir / "part-99999999.parquet")
+    with pytest.raises(RuntimeError, match="1 duplicated"):
+        store.merge(n)
+    (store.dir / "part-99999999.parquet").unlink()
+    parts[1].unlink()
+    with pytest.raises(RuntimeError, match=f"for {n} episodes"):
+        store.merge(n)
+
+
+def test_progress_bar_shows_rate_and_time_left(tmp_path, capsys):
+    sweep.run_sweep(config(methods=["ibvs"]), tmp_path, workers=1, chunk_size=8, progress=True, log=quiet)
+    err = capsys.readouterr().err
+    assert "ep/s" in err and "<" in err  # tqdm: "[elapsed<remaining, rate]"
+    sweep.run_sweep(config(methods=["ibvs"]), tmp_path / "b", workers=1, progress=False, log=quiet)
+    assert capsys.readouterr().err == ""
+
+
+def run_cli(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "vs_orchestrator.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)
+
+
+def test_sweep_killed_by_a_signal_resumes_to_the_uninterrupted_result(tmp_path):
+    cfg_path = tmp_path / "cfg.yaml"
+    cfg_path.write_text(yaml.safe_dump({**GRID, "methods": ["ibvs"], "trials": 12, "noise_px": [0.0, 0.8]}))
+    cfg = parse(yaml.safe_load(cfg_path.read_text()))
+    n_episodes = len(cfg.episodes())
+    common = ["--config", str(cfg_path), "--no-report", "--no-progress", "--chunk-size", "6"]
+
+    proc = run_cli("sweep", "--out", str(tmp_path / "cut"), "--workers", "2", *common)
+    parts = tmp_path / "cut" / sweep.PARTS
+    deadline = time.monotonic() + 60
+    while len(list(parts.glob("part-*.parquet"))) < 3:  # wait for progress, not for time
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "no chunk finished within 60 s"
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)  # SIGINT (Ctrl-C) takes the same path
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "rerun to resume" in err
+    stored = sweep.Store(tmp_path / "cut").done()
+    assert 0 < len(stored) < n_episodes  # it was cut short, and what finished was kept
+
+    resumed = run_cli("sweep", "--out", str(tmp_path / "cut"), "--workers", "2", *common)
+    out, err = resumed.communicate(timeout=120)
+    assert resumed.returncode == 0, err
+    assert f"{n_episodes - len(stored)} run now" in out and f"{len(stored)} resumed" in out
+
+    whole = sweep.run_sweep(cfg, tmp_path / "whole", workers=1, chunk_size=50, progress=False, log=quiet)
+    report.write_tables(tmp_path / "whole", whole.results)
+    for name in ("results.csv", "cells.csv"):
+        assert (tmp_path / "cut" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "cut" / "results.parquet"),
+                                  pd.read_parquet(tmp_path / "whole" / "results.parquet"))
+    runs = sweep.Store(tmp_path / "cut").runs()
+    assert [r["finished"] for r in runs] == [False, True]
+    assert sum(r["episodes_run"] for r in runs) == n_episodes
+
+
+def test_dask_cluster_and_process_pool_give_identical_results(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    cfg = config(methods=["ibvs", "2.5d"])
+    pool = sweep.run_sweep(cfg, tmp_path / "pool", workers=2, chunk_size=10, progress=False, log=quiet)
+    with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        dask = sweep.run_sweep(cfg, tmp_path / "dask", scheduler=cluster.scheduler_address, chunk_size=7,
+                               progress=False, log=quiet)
+    assert dask.executor.startswith("dask tcp://127.0.0.1")
+    pd.testing.assert_frame_equal(pool.results, dask.results)
+
+
+def test_cell_table_counts_and_rates(tmp_path):
+    cfg = config(methods=["ibvs"])
+    res = sweep.run_sweep(cfg, tmp_path, workers=1, progress=False, log=quiet).results
+    cells = tables.cell_table(res)
+    assert len(cells) == len(res.groupby(list(tables.CELL_KEYS)))
+    assert cells["count"].sum() == len(res)
+    rates = cells[[f"rate_{h}" for h in tables.HALT_REASONS]].sum(axis=1)
+    assert (abs(rates - 1) < 1e-12).all()
+    one = cells[(cells.noise_px == 0.5) & (cells.task == "t1") & (cells.value == 30.0) & (cells.depth_mode == "true")]
+    trials = res[(res.noise_px == 0.5) & (res.task == "t1") & (res.value == 30.0) & (res.depth_mode == "true")]
+    assert one["iterations_mean"].item() == trials["iterations"].mean()
+    assert one["final_error_px_median"].item() == trials["final_error_px"].median()
+    assert one["count"].item() == 3
+    # CSV and Parquet hold the same numbers.
+    tables.write_table(res, tmp_path, "results")
+    back = pd.read_csv(tmp_path / "results.csv", dtype={"depth_mode": str})
+    pd.testing.assert_frame_equal(back, pd.read_parquet(tmp_path / "results.parquet"), check_dtype=False)
