@@ -11,7 +11,9 @@ peak RSS (``ru_maxrss``) is that of the command alone:
   decoding from the table writer;
 - ``rosbags``: rosbags' own reader and per-message deserialiser on the same file, as the reference.
 
-Throughput: messages of the bag per second, and bag bytes on disk per second (MB = 10^6 bytes).
+Throughput: messages of the bag per second, and bag bytes on disk per second (MB = 10^6 bytes), by
+wall time and by the process's CPU time (user + system; the figure that does not depend on what
+else the machine runs).
 Target (issue 6): >= 50 MB/s and < 200 MB peak. Run: ``make bench`` or
 ``python benchmarks/bench_bag.py [--quick] [--keep DIR]``; record the table in benchmarks/README.md.
 """
@@ -33,6 +35,8 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 CHILD = r"""
 import json, resource, sys, time
 mode, bag, out = sys.argv[1], sys.argv[2], sys.argv[3]
+use0 = resource.getrusage(resource.RUSAGE_SELF)
+cpu0 = use0.ru_utime + use0.ru_stime
 t0 = time.perf_counter()
 if mode == "export":
     from vs_orchestrator.bag_cli import main
@@ -53,7 +57,8 @@ elif mode == "rosbags":
         for conn, _, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)
 elapsed = time.perf_counter() - t0
-print(json.dumps({"elapsed_s": elapsed, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+use = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"elapsed_s": elapsed, "cpu_s": use.ru_utime + use.ru_stime - cpu0, "peak_rss_mb": use.ru_maxrss / 1024}))
 """
 
 
@@ -94,6 +99,7 @@ def main() -> int:
         size = sum(f.stat().st_size for f in bag.iterdir())
         print(f"bag: {size / 1e6:.1f} MB, {messages} messages, {args.episodes} episodes x {args.steps} steps "
               f"(written in {gen_s:.1f} s)")
+        load = os.getloadavg()[0]
         rows = []
         runs = [("export", "parquet"), ("export", "csv"), ("read", "")] + ([] if args.no_rosbags else [("rosbags", "")])
         for mode, kind in runs:
@@ -102,16 +108,17 @@ def main() -> int:
             label = f"{mode} {kind}".strip()
             rows.append((label, r))
             print(f"{label:<16} {r['elapsed_s']:7.2f} s  {messages / r['elapsed_s'] / 1e3:8.0f} k msg/s  "
-                  f"{size / 1e6 / r['elapsed_s']:7.1f} MB/s  peak RSS {r['peak_rss_mb']:6.1f} MB  "
-                  f"(process incl. start-up {r['process_s']:.2f} s)")
+                  f"{size / 1e6 / r['elapsed_s']:7.1f} MB/s  ({size / 1e6 / r['cpu_s']:.1f} MB per CPU-s)  "
+                  f"peak RSS {r['peak_rss_mb']:6.1f} MB  (process incl. start-up {r['process_s']:.2f} s)")
             if out.exists():
                 out.unlink()
         print()
-        print("| run | time [s] | messages/s | MB/s | peak RSS [MB] |")
-        print("|---|---|---|---|---|")
+        print(f"load average before the runs: {load:.2f} (2 cores: above ~1 the wall times include waiting)")
+        print("| run | wall [s] | CPU [s] | messages/s | MB/s | MB per CPU-s | peak RSS [MB] |")
+        print("|---|---|---|---|---|---|---|")
         for label, r in rows:
-            print(f"| {label} | {r['elapsed_s']:.2f} | {messages / r['elapsed_s']:,.0f} | "
-                  f"{size / 1e6 / r['elapsed_s']:.1f} | {r['peak_rss_mb']:.0f} |")
+            print(f"| {label} | {r['elapsed_s']:.2f} | {r['cpu_s']:.2f} | {messages / r['elapsed_s']:,.0f} | "
+                  f"{size / 1e6 / r['elapsed_s']:.1f} | {size / 1e6 / r['cpu_s']:.1f} | {r['peak_rss_mb']:.0f} |")
     finally:
         if not args.keep:
             shutil.rmtree(tmp, ignore_errors=True)

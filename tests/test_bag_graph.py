@@ -150,10 +150,11 @@ def test_replay_an_unchanged_controller_exactly_and_a_changed_gain_not(recorded,
     assert bad.returncode == 2 and "not a controller parameter" in bad.stderr
 
 
-def test_a_recorder_killed_mid_episode(tmp_path):
+def test_a_recorder_killed_mid_episode(tmp_path, ros_domain_id):
     """SIGKILL the metrics node (the recorder) once its bag holds one chunk: vs-bag reads that chunk,
     says what is missing, metrics exits 1, and no command shows a traceback. The recovered
-    measurements are the batch engine's (the graph reproduces it bit for bit at 32 Hz)."""
+    measurements are the batch engine's (the graph reproduces it bit for bit at 32 Hz), and the
+    controller replays them exactly."""
     bags = tmp_path / "bags"
     ep = Episode("pcsh", "t1", 90.0, 0.5, "true", 0)
     criteria = HaltCriteria(success_px=1e-6, steady_px=1e-12, max_iterations=4000)  # runs past one chunk
@@ -202,7 +203,11 @@ def test_a_recorder_killed_mid_episode(tmp_path):
     export = run_vs_bag("export", path, "--out", out)
     plot = run_vs_bag("plot", path, "--out", tmp_path / "figs")
     assert export.returncode == 0 and plot.returncode == 0
-    for proc in (info, text, metrics, export, plot):
+    replay = run_vs_bag("replay", "--json", path)  # what was recovered replays exactly
+    assert replay.returncode == 0 and "cut short" in replay.stderr
+    (r,) = json.loads(replay.stdout)
+    assert r["compared"] >= e["measurements"] - 1 and r["max_deviation"] == 0.0
+    for proc in (info, text, metrics, export, plot, replay):
         assert "Traceback" not in proc.stdout + proc.stderr
 
     import pandas as pd

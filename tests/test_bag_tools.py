@@ -129,6 +129,12 @@ def test_a_bag_directory_a_bare_mcap_and_a_directory_of_bags(synth, tmp_path, ca
     shutil.copytree(path, sweep / "nested" / "b")
     (sweep / "results.csv").write_text("not a bag, ignored in a directory of bags\n")
     assert [b.path for b in find_bags(sweep)] == [sweep / "a", sweep / "nested" / "b"]
+    broken = tmp_path / "with_a_broken_bag"
+    shutil.copytree(path, broken / "good")
+    (broken / "bad").mkdir()
+    (broken / "bad" / "metadata.yaml").write_text("rosbag2_bagfile_information: {storage_identifier: sqlite3}\n")
+    code, out, err = cli(capsys, "info", broken)
+    assert code == 2 and "bad: storage 'sqlite3': only MCAP bags are supported" in err and "good:" in out
     for target, n_bags in ((path, 1), (bare, 1), (sweep, 2)):
         code, out, err = cli(capsys, "info", "--json", target)
         assert code == 0, err
@@ -412,4 +418,35 @@ def test_compressed_bags_read_the_same(tmp_path, capsys, compression):
         tables.append(pd.read_parquet(tmp_path / f"{mode}.parquet").drop(columns="bag"))
         code, out, err = cli(capsys, "metrics", path)
         assert code == 0 and "2 of 2 episodes match" in out, err
+    pd.testing.assert_frame_equal(tables[0], tables[1])
+
+
+@pytest.mark.parametrize("layout", ["unchunked", "lz4 chunks of 4 kB with CRCs"])
+def test_other_mcap_writers_read_the_same(synth, tmp_path, capsys, layout):
+    """The synthetic bag's records rewritten by mcap's own Writer, without chunks (top-level
+    messages, no message index) or in small lz4 chunks with CRCs, export the same table."""
+    import pandas as pd
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer as McapWriter
+
+    path, _ = synth
+    target = tmp_path / "rewritten.mcap"
+    with next(path.glob("*.mcap")).open("rb") as src, target.open("wb") as out:
+        w = McapWriter(out, use_chunking=layout != "unchunked", chunk_size=4096, compression=CompressionType.LZ4,
+                       enable_data_crcs=True)
+        w.start(profile="ros2", library="test")
+        schemas, channels = {}, {}
+        for schema, channel, message in make_reader(src).iter_messages(log_time_order=False):
+            if schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding, schemas[schema.id])
+            w.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        w.finish()
+    tables = []
+    for bag in (path, target):
+        out_file = tmp_path / f"{bag.stem}.parquet"
+        code, _, err = cli(capsys, "export", bag, "--out", out_file)
+        assert code == 0 and err == "", err
+        tables.append(pd.read_parquet(out_file).drop(columns="bag"))
     pd.testing.assert_frame_equal(tables[0], tables[1])

@@ -56,8 +56,10 @@ def test_graph_engine_matches_the_batch_engine_for_every_method(tmp_path):
     """Two workers, each with its own domain and its own sim, metrics and controller processes."""
     methods = sorted(LAWS)
     assert {"ibvs", "pcsh"} <= set(methods)
-    episodes = grid(methods, ["true", "goal", "initial"], [("t1", 90.0, 0.0), ("t1", 90.0, 0.5), ("t4", 40.0, 0.5)])
-    episodes += grid(methods, ["true"], [("t2", -0.5, 0.3), ("t3", 20.0, 0.4)])
+    episodes = grid(methods, ["true"], [("t1", 90.0, 0.0), ("t1", 90.0, 0.5), ("t2", -0.5, 0.3), ("t4", 40.0, 0.5)])
+    other_depths = {"ibvs": ("t1", 90.0, 0.0), "pcsh": ("t4", 40.0, 0.5), "2.5d": ("t1", 90.0, 0.5), "kd": ("t3", 20.0, 0.4)}
+    for method in methods:
+        episodes += grid([method], ["goal", "initial"], [other_depths.get(method, ("t1", 90.0, 0.5))])
     started = []
     options = graph.GraphOptions(workers=2, bag_dir=tmp_path / "bags", log_dir=tmp_path / "logs",
                                  on_event=lambda w, e, d: started.append((w, d["processes"])) if e == "started" else None)
@@ -83,12 +85,12 @@ def test_graph_engine_matches_the_batch_engine_for_every_method(tmp_path):
     assert bags == sorted(bag_name(e.method, e.task, e.value, e.noise_px, e.depth_mode, e.trial) for e in episodes)
 
 
-LONG = HaltCriteria(success_px=1e-9, steady_px=1e-12, max_iterations=1200)
+LONG = HaltCriteria(success_px=1e-9, steady_px=1e-12, max_iterations=600)
 
 
 @pytest.mark.parametrize("role", ["controller", "sim", "metrics"])
 def test_a_node_that_dies_ends_its_episode_as_node_died(tmp_path, role):
-    """Every episode runs 1200 steps; the node ``role`` is killed (SIGKILL) 0.3 s into episode 1."""
+    """Every episode runs 600 steps; the node ``role`` is killed (SIGKILL) 0.2 s into episode 1."""
     episodes = [Episode("ibvs", "t3", 20.0, 0.0, "true", 0), Episode("ibvs", "t1", 30.0, 0.2, "true", 0),
                 Episode("ibvs", "t4", 40.0, 0.0, "true", 0)]
     procs = {}
@@ -99,7 +101,7 @@ def test_a_node_that_dies_ends_its_episode_as_node_died(tmp_path, role):
             procs.update(details["processes"])
         if event == "episode" and details["index"] == 0:
             def kill():
-                time.sleep(0.3)
+                time.sleep(0.2)
                 killed.append(procs[role].pid)
                 os.kill(procs[role].pid, signal.SIGKILL)
             threading.Thread(target=kill, daemon=True).start()

@@ -48,6 +48,7 @@ def test_report_links_only_files_that_exist(built):
     assert any("paper-fig1.png" in p for p in images) and any("trajectories/ibvs-t1-170" in p for p in images)
     html = (built / "report.html").read_text()
     assert all(f'src="{p}"' in html for p in images)  # the HTML shows every figure of the Markdown
+    assert "differs from the stored row" not in md  # the re-simulated trajectories match the sweep's rows
 
 
 def test_atlas_has_every_metric_task_method_and_depth_mode(built):

@@ -66,6 +66,17 @@ def test_rerun_of_a_finished_sweep_runs_nothing_and_a_changed_grid_is_refused(tm
     assert fresh.episodes_run == len(config(trials=4).episodes())
 
 
+def another_engine(episodes, base_seed, scene, criteria, interaction, gains_path):
+    return batch.run_episodes(episodes, base_seed, scene, criteria, interaction, gains_path)
+
+
+def test_parts_of_another_engine_are_not_mixed_in(tmp_path):
+    cfg = config(methods=["ibvs"], tasks={"t1": [30]})
+    sweep.run_sweep(cfg, tmp_path, workers=1, progress=False, log=quiet)
+    with pytest.raises(sweep.PlanMismatch):
+        sweep.run_sweep(cfg, tmp_path, workers=1, progress=False, runner=another_engine, log=quiet)
+
+
 def test_merge_refuses_a_duplicated_or_missing_episode(tmp_path):
     cfg = config(methods=["ibvs"])
     sweep.run_sweep(cfg, tmp_path, workers=1, chunk_size=8, progress=False, log=quiet)

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PYTHON_PACKAGES = ['vs_core', 'vs_sim', 'vs_controllers', 'vs_metrics', 'vs_orchestrator', 'vs_perception']
+PYTHON_PACKAGES = ['vs_core', 'vs_graph', 'vs_sim', 'vs_controllers', 'vs_metrics', 'vs_orchestrator', 'vs_perception']
 PACKAGES = ['vs_interfaces', *PYTHON_PACKAGES]
 WRAPPERS = {'vs-orchestrate': 'vs_orchestrator.cli', 'vs-bag': 'vs_orchestrator.bag_cli'}
 # Top-level module prefixes of ROS code, besides every package in the ament index.

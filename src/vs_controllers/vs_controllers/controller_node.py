@@ -11,6 +11,7 @@ Executables: ibvs_node, vs25d_node, kd_node, pcsh_node (``main_<method>``).
 
 from __future__ import annotations
 
+import collections
 import time
 
 import numpy as np
@@ -35,6 +36,7 @@ NODE_NAMES = {"ibvs": "ibvs_node", "2.5d": "vs25d_node", "kd": "kd_node", "pcsh"
 ZERO = np.zeros(6)
 _UNSET = object()  # the law state before the first step of an episode
 WATCHDOG_MAX_PERIOD_S = 0.1
+LATENCY_SAMPLES = 100_000
 
 
 def node_name(method: str) -> str:
@@ -89,6 +91,8 @@ class ControllerNode(Node):
         self._next_log = 0.0
         self.log_lines = 0
         """Rejected-input log lines written (rate-limited by log_throttle_s)."""
+        self.latencies: collections.deque = collections.deque(maxlen=LATENCY_SAMPLES)
+        """Seconds from a feature message's callback to its twist published, for the last messages."""
 
         msg_type = TwistStamped if cfg["twist_stamped"] else Twist
         self._twist_pub = self.create_publisher(msg_type, contract.CMD_TWIST, contract.COMMANDS)
@@ -140,6 +144,7 @@ class ControllerNode(Node):
             self._publish_status(code, self.get_clock().now().nanoseconds, *self._last_ids, message=_WAITING[code])
 
     def _on_features(self, msg: FeaturePoints) -> None:
+        received = time.perf_counter()
         now_ns = self.get_clock().now().nanoseconds
         self._last_receive_ns = now_ns
         self._stale_reported = False
@@ -153,7 +158,7 @@ class ControllerNode(Node):
         self._last_ids = (msg.episode, msg.iteration)
         out = (stamp, msg.episode, msg.iteration, *self._step(msg, stamp, now_ns))
         self._last_key, self._last_out = key, out
-        self._publish(*out)
+        self._publish(*out, received=received)
 
     def _reset(self, episode: int) -> None:
         self._episode = episode
@@ -204,7 +209,8 @@ class ControllerNode(Node):
 
     # --- outputs ----------------------------------------------------------------------------------
 
-    def _publish(self, stamp: int, episode: int, iteration: int, twist, code, law_status, error, message) -> None:
+    def _publish(self, stamp: int, episode: int, iteration: int, twist, code, law_status, error, message,
+                 received: float | None = None) -> None:
         if self.cfg["twist_stamped"]:
             out = TwistStamped()
             out.header.stamp = to_stamp(stamp)
@@ -213,6 +219,8 @@ class ControllerNode(Node):
         else:
             out = fill_twist(Twist(), twist)
         self._twist_pub.publish(out)
+        if received is not None:
+            self.latencies.append(time.perf_counter() - received)
         self._publish_status(code, stamp, episode, iteration, law_status, error, message)
 
     def _publish_status(self, code, stamp, episode, iteration, law_status=0, error=float("nan"), message="") -> None:

@@ -68,6 +68,24 @@ class ParentWatch:
         return os.getppid() != self.pid
 
 
+def _profiler(name: str):
+    """With VS_PROFILE_DIR set, profile the node (cProfile) and return what writes <dir>/<name>-<pid>.prof."""
+    where = os.environ.get("VS_PROFILE_DIR")
+    if not where:
+        return None
+    import cProfile
+
+    prof = cProfile.Profile()
+    prof.enable()
+
+    def dump():
+        prof.disable()
+        os.makedirs(where, exist_ok=True)
+        prof.dump_stats(os.path.join(where, f"{name}-{os.getpid()}.prof"))
+
+    return dump
+
+
 def run_node(make_node: Callable[[Context], object], args: list[str] | None = None, name: str = "node") -> int:
     """Run the node ``make_node(context)`` until SIGINT, SIGTERM, shutdown or the parent's exit.
 
@@ -88,8 +106,11 @@ def run_node(make_node: Callable[[Context], object], args: list[str] | None = No
         executor = make_executor(context)
         executor.add_node(node)
         watch = ParentWatch.from_env()
+        profile = _profiler(name)
         while not stop and context.ok() and not watch.gone():
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        if profile is not None:
+            profile()
     except ParameterError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         code = 2

@@ -52,11 +52,14 @@ def _bags(paths: list[str], run: _Run):
     from vs_orchestrator.bagread import BagError, find_bags
 
     for p in paths:
+        errors: list[BagError] = []
         try:
-            found = find_bags(p)
+            found = find_bags(p, errors)
         except BagError as exc:
             run.error(str(exc))
             continue
+        for exc in errors:
+            run.error(str(exc))
         yield from found
 
 

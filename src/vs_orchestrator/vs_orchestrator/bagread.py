@@ -9,8 +9,9 @@ chunk into columns (``cdr.Program``): each chunk gives one ``Batch`` per topic.
 A file cut short (a recorder killed with SIGKILL leaves no summary, no footer and no metadata.yaml)
 is read up to its last intact record: every complete chunk is used, and ``FileStatus.problem`` says
 where and how the file ends. The top-level records are read here rather than with mcap's
-``StreamReader`` because that one parses every message index record, which halves the throughput on
-the workbench's small messages; the records themselves are parsed with mcap's record classes.
+``StreamReader``: that one turns every message index entry and every message into Python objects
+(48 MB/s on the workbench's small messages), while here each chunk's message index locates its
+messages with numpy; schema, channel and chunk records are parsed with mcap's record classes.
 
 Anything that is not a readable bag raises ``BagError``: one line naming the file and the problem.
 """
@@ -23,7 +24,7 @@ import os
 import struct
 import zlib
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -72,7 +73,7 @@ class Bag:
 
     path: Path
     files: tuple[Path, ...]
-    metadata: dict | None
+    metadata: dict | None = field(repr=False)
     compression: str = ""
 
     @property
@@ -95,9 +96,12 @@ class Bag:
         return out
 
 
-def find_bags(path: Path | str) -> list[Bag]:
+def find_bags(path: Path | str, errors: list[BagError] | None = None) -> list[Bag]:
     """The bags at ``path``: a rosbag2 directory, a bare .mcap file or a directory holding bags
-    (searched recursively, in sorted order). BagError when there is none or ``path`` is no bag."""
+    (searched recursively, in sorted order). BagError when there is none or ``path`` is no bag.
+
+    With ``errors``, a bad bag inside a directory of bags is appended there and skipped, so one
+    broken episode does not hide the others."""
     path = Path(path)
     if not path.exists():
         raise BagError(path, "no such file or directory")
@@ -115,13 +119,16 @@ def find_bags(path: Path | str) -> list[Bag]:
             continue
         if child.is_dir():
             try:
-                bags.extend(find_bags(child))
+                bags.extend(find_bags(child, errors))
             except BagError as exc:
-                if exc.problem != "no bags in this directory":
+                if exc.problem == "no bags in this directory":
+                    continue
+                if errors is None:
                     raise
+                errors.append(exc)
         elif child.suffix == ".mcap":
             bags.append(Bag(child, (child,), None))
-    if not bags:
+    if not bags and not (errors and any(path in e.path.parents for e in errors)):
         raise BagError(path, "no bags in this directory")
     return bags
 
@@ -238,7 +245,8 @@ class _Channel:
 
 
 class BagReader:
-    """Reads one bag's files in order, yielding ``Batch`` es of the selected topics.
+    """Reads one bag's files in order; iterating yields, per chunk, the list of ``Batch`` es of the
+    selected topics in it.
 
     After (or during) iteration: ``topics`` (topic -> TopicStats of every topic), ``files``
     (a FileStatus per file read so far), ``bytes_read`` (payload bytes read from the files).
@@ -263,6 +271,24 @@ class BagReader:
         """The batches of each chunk (a list, one Batch per selected topic present in the chunk)."""
         for path in self.bag.files:
             yield from _FileReader(self, path).chunks()
+
+    def declared_topics(self) -> dict[str, str]:
+        """topic -> type of every topic the bag says it holds before it is read: metadata.yaml's
+        list, else the channels of each MCAP file's summary (an intact, uncompressed file); empty
+        when neither is there (a file cut short)."""
+        out: dict[str, str] = {}
+        for entry in (self.bag.metadata or {}).get("topics_with_message_count") or []:
+            meta = entry.get("topic_metadata") or {}
+            if meta.get("name") and meta.get("type"):
+                out[meta["name"]] = _normalise_type(meta["type"])
+        if out or self.bag.compression == "file":
+            return out
+        for path in self.bag.files:
+            try:
+                out.update(_summary_topics(path))
+            except (OSError, McapError, struct.error, UnicodeDecodeError):
+                continue
+        return out
 
     def channel_topic(self, topic: str, msgtype: str) -> TopicStats:
         stats = self.topics.get(topic)
@@ -407,10 +433,9 @@ class _FileReader:
         the index does not cover (schema and channel records, messages of an index cut off) is
         walked record by record."""
         raw = np.frombuffer(data, dtype=np.uint8)
-        offsets, cid_arr = _indexed(raw, index)
+        offsets, cid_arr, len_arr, time_arr = _indexed(raw, index)
         start_arr = offsets + _HEAD.size + _MESSAGE_HEAD_SIZE
-        len_arr = _gather(raw, offsets + 1, "<u8").astype(np.int64) - _MESSAGE_HEAD_SIZE
-        time_arr = _gather(raw, offsets + _HEAD.size + 6, "<u8").astype(np.int64)
+        len_arr = len_arr - _MESSAGE_HEAD_SIZE
         ends = start_arr + len_arr
         gaps_from = np.r_[0, ends]
         gaps_to = np.r_[offsets, len(data)]
@@ -592,13 +617,49 @@ def _fallback_deserializer(msgtype: str, types: dict):
 
 # --- helpers ------------------------------------------------------------------------------------
 
-def _indexed(raw: np.ndarray, index: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
-    """Offsets (sorted) and channel ids of the message records that a chunk's message index
-    records list and that really are there; empty arrays when the index is absent or wrong."""
-    none = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+_FOOTER = struct.Struct("<BQQQI")  # opcode, length (20), summary start, summary offset start, summary CRC
+
+
+def _summary_topics(path: Path) -> dict[str, str]:
+    """topic -> type of the channel records in an MCAP file's summary section ({} without one)."""
+    size = path.stat().st_size
+    tail = _FOOTER.size + len(MAGIC)
+    if size < len(MAGIC) + tail:
+        return {}
+    with path.open("rb") as fh:
+        fh.seek(size - tail)
+        end = fh.read(tail)
+        if end[-len(MAGIC):] != MAGIC:
+            return {}
+        op, length, start, _, _ = _FOOTER.unpack(end[:_FOOTER.size])
+        if op != Opcode.FOOTER or length != 20 or not 0 < start < size - tail:
+            return {}
+        fh.seek(start)
+        data = fh.read(size - tail - start)
+    schemas: dict[int, str] = {}
+    topics: dict[str, str] = {}
+    pos = 0
+    while pos + _HEAD.size <= len(data):
+        op, length = _HEAD.unpack_from(data, pos)
+        body = data[pos + _HEAD.size:pos + _HEAD.size + length]
+        if op == Opcode.SCHEMA:
+            schema = Schema.read(ReadDataStream(io.BytesIO(body)))
+            schemas[schema.id] = schema.name
+        elif op == Opcode.CHANNEL:
+            channel = Channel.read(ReadDataStream(io.BytesIO(body)))
+            topics[channel.topic] = _normalise_type(schemas.get(channel.schema_id, "?"))
+        pos += _HEAD.size + length
+    return topics
+
+
+def _indexed(raw: np.ndarray, index: list[bytes]) -> tuple[np.ndarray, ...]:
+    """Offsets (sorted), channel ids, record lengths and log times of the message records that a
+    chunk's message index records list and that really are there (empty when the index is absent
+    or does not match the chunk)."""
+    none = tuple(np.zeros(0, dtype=np.int64) for _ in range(4))
     if not index:
         return none
-    offs, cids = [], []
+    offs, cids, times = [], [], []
     for payload in index:
         if len(payload) < 6:
             return none
@@ -606,12 +667,12 @@ def _indexed(raw: np.ndarray, index: list[bytes]) -> tuple[np.ndarray, np.ndarra
         if n_bytes % 16 or 6 + n_bytes > len(payload):
             return none
         entries = np.frombuffer(payload, dtype="<u8", count=n_bytes // 8, offset=6).reshape(-1, 2)
+        times.append(entries[:, 0].astype(np.int64))
         offs.append(entries[:, 1].astype(np.int64))
         cids.append(np.full(entries.shape[0], cid, dtype=np.int64))
     offsets = np.concatenate(offs)
-    cid_arr = np.concatenate(cids)
     order = np.argsort(offsets, kind="stable")
-    offsets, cid_arr = offsets[order], cid_arr[order]
+    offsets, cid_arr, time_arr = offsets[order], np.concatenate(cids)[order], np.concatenate(times)[order]
     size = raw.size
     if offsets.size == 0:
         return none
@@ -625,7 +686,7 @@ def _indexed(raw: np.ndarray, index: list[bytes]) -> tuple[np.ndarray, np.ndarra
     ok[:-1] &= ends[:-1] <= offsets[1:]
     if not ok.all():
         return none
-    return offsets, cid_arr
+    return offsets, cid_arr, lengths, time_arr
 
 
 def _gather(raw: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:

@@ -10,10 +10,10 @@ compared with the recorded ``cmd_twist`` step by step: the largest deviation (ma
 and the first step whose deviation exceeds the tolerance.
 
 Parameters of the node: its defaults (vs_controllers/parameters.yaml), then what the bag says of the
-episode (``depth_mode`` and ``control_rate_hz`` from EpisodeInfo; the rate otherwise from the
-features' stamps), then for a simulator episode in lockstep the settings the graph engine starts its
-controllers with (``LOCKSTEP_PARAMS``: no saturation), then the caller's overrides
-(``--param name=value``). What a bag does not record (the interaction matrix, a gains file other
+episode (``depth_mode``, ``control_rate_hz`` and ``success_px`` from EpisodeInfo; the rate otherwise
+from the features' stamps), then for a simulator episode in lockstep the settings the graph engine
+starts its controllers with (``LOCKSTEP_PARAMS``: no saturation; ``goal_depth_m`` from the recorded
+goal), then the caller's overrides (``--param name=value``). What a bag does not record (the interaction matrix, a gains file other
 than the committed one) is the node's default unless overridden.
 """
 
@@ -147,7 +147,7 @@ class _Harness:
         self.twists: list = []
         self.statuses: list = []
         self.sub_twist = f.create_subscription(TwistStamped if self.stamped else Twist, contract.CMD_TWIST,
-                                               self.twists.append, contract.STREAM)
+                                               self.twists.append, contract.COMMANDS)
         status_topic = f"{self.namespace}/{self.node.get_name()}/status"
         f.create_subscription(ControllerStatus, status_topic, self.statuses.append, contract.STATUS_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -251,8 +251,13 @@ def replay_bag(bag: Bag, method: str | None, overrides: dict, tolerance: float) 
                     params["depth_mode"] = ctx.info.get("depth_mode") or "true"
                     if ctx.info.get("rate_hz"):
                         params["control_rate_hz"] = float(ctx.info["rate_hz"])
+                    if ctx.info.get("success_px"):  # the controller halts where the metrics node does
+                        params["success_px"] = float(ctx.info["success_px"])
                     if ctx.info.get("lockstep"):
                         params.update(LOCKSTEP_PARAMS)
+                        depth = ctx.goal_depth
+                        if depth is not None and depth.size and np.all(depth == depth[0]) and depth[0] > 0:
+                            params["goal_depth_m"] = float(depth[0])  # the scene's, for depth mode "goal"
                 if "control_rate_hz" not in params and "control_rate_hz" not in overrides:
                     rate = _rate_from_stamps(c["stamp_ns"])
                     if rate is not None:

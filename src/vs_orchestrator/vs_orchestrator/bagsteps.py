@@ -165,6 +165,9 @@ class EpisodeStream:
         self._recent = np.zeros(0, dtype=np.int64)  # keys of the last measurements seen
         self.duplicates = 0
         """Feature messages that repeated a measurement already seen (resent in lockstep)."""
+        # the joined streams the bag declares (metadata.yaml, MCAP summary): a measurement waits for
+        # them even before their first message (a channel is announced with its first message)
+        self._declared = {role_of(t, m) for t, m in self.reader.declared_topics().items()} & set(JOINED)
 
     def _select(self, topic: str, msgtype: str):
         role = role_of(topic, msgtype)
@@ -336,7 +339,7 @@ class EpisodeStream:
             self._count_steps(spine.columns, cut)
             spine.drop(cut)
             return
-        present = [r for r in JOINED if r in self.roles]
+        present = [r for r in JOINED if r in self.roles or r in self._declared]
         matches = {}
         complete = np.ones(n, dtype=bool)
         for role in present:
@@ -345,8 +348,9 @@ class EpisodeStream:
             complete &= idx >= 0
         if final:
             cut = n
-        else:
-            leading = n if complete.all() else int(np.argmin(complete))
+        else:  # a complete measurement also waits for the next one: a stream may be announced late
+            complete[-1] = False
+            leading = int(np.argmin(complete))
             cut = max(leading, n - LAG)
         if cut <= 0:
             return
@@ -417,6 +421,9 @@ class EpisodeStream:
             if role in matches:
                 idx = matches[role][:cut]
                 hit = idx >= 0
+                if not hit.any():
+                    cols[name] = out
+                    continue
                 values = self._partners[role].columns[name][idx[hit]]
                 if values.ndim == 2 and values.shape[1] != out.shape[1]:
                     values = _pad(values, out.shape[1])

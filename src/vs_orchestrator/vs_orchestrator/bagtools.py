@@ -461,7 +461,9 @@ class TableWriter:
             if self.kind == "parquet":
                 import pyarrow.parquet as pq
 
-                self._writer = pq.ParquetWriter(self.path, self._schema, compression="zstd")
+                strings = [f.name for f in self._schema if f.type == pa.string()]
+                # dictionary pages only for the labels: on float columns they cost 3x the time for nothing
+                self._writer = pq.ParquetWriter(self.path, self._schema, compression="zstd", use_dictionary=strings)
             else:
                 import pyarrow.csv as pcsv
 

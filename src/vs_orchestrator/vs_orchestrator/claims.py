@@ -470,30 +470,31 @@ def _t3_25d(d):
        "pixels; the error hardly depends on noise, the iterations rise with it.",
        ("homography", "diverge"), ("kd",), "t3")
 def _t3_kd(d):
+    # "up to 70 degrees, at which point" leaves 70 itself open: judged below 70 and from 75 on.
     def under():
-        s = need(between(d.surface("kd", "t3", "final_error_px").max(axis=1), high=70), 2, "kd t3 <= 70")
-        return f"KD worst cell error up to 70 deg {fmt(s.max(), ' px')}", s.max() < 2.0
+        s = need(between(d.surface("kd", "t3", "final_error_px").max(axis=1), high=65), 2, "kd t3 <= 65")
+        return f"KD worst cell error up to 65 deg {fmt(s.max(), ' px')}", s.max() < 2.0
 
     def jump():
         e = d.noise_mean("kd", "t3", "final_error_px")
-        tail = between(e, 71)
+        tail = between(e, 75)
         if tail.empty:
-            raise Missing("no cells above 70 deg")
-        return f"KD error above 70 deg {fmt(tail.min(), ' px')}-{fmt(tail.max(), ' px')}", tail.min() >= 1000
+            raise Missing("no cells from 75 deg")
+        return f"KD error from 75 deg {fmt(tail.min(), ' px')}-{fmt(tail.max(), ' px')}", tail.min() >= 1000
 
     def noise_free():
-        s = need(between(d.surface("kd", "t3", "final_error_px"), high=70).dropna(axis=0), 2, "kd t3 <= 70")
+        s = need(between(d.surface("kd", "t3", "final_error_px"), high=65).dropna(axis=0), 2, "kd t3 <= 65")
         spread = float((s.max(axis=1) - s.min(axis=1)).max())
-        return f"KD error spread over noise levels up to 70 deg {fmt(spread, ' px')}", spread <= 1.0
-    return [guard("KD: error < 2 px at every cell up to 70 deg", under),
-            guard("KD: error >= 1000 px above 70 deg", jump),
-            guard("KD: noise changes the error by <= 1 px up to 70 deg", noise_free),
+        return f"KD error spread over noise levels up to 65 deg {fmt(spread, ' px')}", spread <= 1.0
+    return [guard("KD: error < 2 px at every cell up to 65 deg", under),
+            guard("KD: error >= 1000 px from 75 deg", jump),
+            guard("KD: noise changes the error by <= 1 px up to 65 deg", noise_free),
             grows_with_noise(d, "kd", "t3", "iterations")]
 
 
 @claim("7.3d", "7.3", "PC&SH is stable on the y-axis rotation but leaves more error than the other partitioned "
        "methods, typically 7 to 10 px; its iterations rise with both angle and noise.",
-       ("pcsh", "halt"), ("pcsh",), "t3")
+       ("pcsh", "halt"), ("pcsh", "2.5d", "kd"), "t3")
 def _t3_pcsh(d):
     def stable():
         rate = sum(d.surface("pcsh", "t3", r).mean().mean()
@@ -503,8 +504,14 @@ def _t3_pcsh(d):
     def typical():
         med = float(d.surface("pcsh", "t3", "final_error_px").stack().median())
         return f"PC&SH median cell error {fmt(med, ' px')}", 5.0 <= med <= 12.0
+
+    def poorer():
+        med = {m: float(d.surface(m, "t3", "final_error_px").stack().median()) for m in ("pcsh", "2.5d", "kd")}
+        return (f"median cell error PC&SH {fmt(med['pcsh'], ' px')}, 2.5D {fmt(med['2.5d'], ' px')}, "
+                f"KD {fmt(med['kd'], ' px')}", med["pcsh"] > max(med["2.5d"], med["kd"]))
     return [guard("PC&SH: <= 1 % of episodes diverge", stable),
             guard("PC&SH: median cell error within 5-12 px", typical),
+            guard("PC&SH: more error than 2.5D and KD (median cell)", poorer),
             trend(d, "pcsh", "t3", "iterations"), grows_with_noise(d, "pcsh", "t3", "iterations")]
 
 

@@ -103,7 +103,14 @@ code { background: #f6f6f6; }
 """
 
 
-def to_html(blocks: list[Block], title: str) -> str:
+def _columns_css(columns: int) -> str:
+    if columns <= 1:
+        return ""
+    return f"figure {{ display: inline-block; vertical-align: top; width: {100 / columns - 1:.1f}%; margin: 0.5%; }}\n"
+
+
+def to_html(blocks: list[Block], title: str, columns: int = 1) -> str:
+    """A standalone page; ``columns`` > 1 lays the figures out side by side, that many per row."""
     body: list[str] = []
     for b in blocks:
         if isinstance(b, Heading):
@@ -131,7 +138,7 @@ def to_html(blocks: list[Block], title: str) -> str:
         else:
             raise TypeError(f"not a block: {b!r}")
     return (f"<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{html.escape(title)}</title>\n"
-            f"<style>{_CSS}</style>\n</head>\n<body>\n" + "\n".join(body) + "\n</body>\n</html>\n")
+            f"<style>{_CSS}{_columns_css(columns)}</style>\n</head>\n<body>\n" + "\n".join(body) + "\n</body>\n</html>\n")
 
 
 def linked_paths(markdown: str) -> list[str]:

@@ -173,11 +173,12 @@ def atlas_path(task: str, method: str, metric: str, depth: str) -> str:
 def render_atlas(task: str, method: str, cells: pd.DataFrame, out: Path) -> list[Figure]:
     """Every metric x depth mode of one (task, method): cell means over the task value per noise level."""
     plt = _plt()
-    figures = []
+    written = []
     cmap = plt.get_cmap("plasma")
-    for depth, g in cells.groupby("depth_mode", sort=False):
-        noises = sorted(g["noise_px"].unique())
-        for metric in METRICS:
+    by_depth = list(cells.groupby("depth_mode", sort=False))
+    for metric in METRICS:  # metric by metric, the depth modes side by side
+        for depth, g in by_depth:
+            noises = sorted(g["noise_px"].unique())
             fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=DPI)
             for k, noise in enumerate(noises):
                 h = g[g["noise_px"] == noise].sort_values("value")
@@ -201,9 +202,9 @@ def render_atlas(task: str, method: str, cells: pd.DataFrame, out: Path) -> list
             (out / rel).parent.mkdir(parents=True, exist_ok=True)
             fig.savefig(out / rel)
             plt.close(fig)
-            figures.append(Figure(rel, f"{LABELS[metric]} [{UNITS[metric]}], {NAMES.get(method, method)}, {task}, "
+            written.append(Figure(rel, f"{LABELS[metric]} [{UNITS[metric]}], {NAMES.get(method, method)}, {task}, "
                                        f"depth {depth}"))
-    return figures
+    return written
 
 
 def trajectory_name(method: str, task: str, value: float, noise: float, depth: str, trial: int) -> str:
@@ -212,14 +213,16 @@ def trajectory_name(method: str, task: str, value: float, noise: float, depth: s
 
 def render_trajectory(episode, base_seed: int, scene, criteria, interaction: str, gains_path, stored: dict | None,
                       why: str, out: Path) -> list[Figure]:
-    """Re-simulate ``episode`` with its trajectory and draw its feature and camera paths."""
+    """Re-simulate ``episode`` with its trajectory and draw its feature and camera paths; the caption
+    says if the re-run's metrics differ from the ``stored`` row."""
     from vs_orchestrator import batch
 
     results = batch.run_group([episode], base_seed, scene, criteria, interaction, gains_path, record=True)
     row = batch.row(episode, base_seed, results, 0)
-    same = stored is None or all(row[k] == stored[k] for k in (*METRICS, "halt_reason"))
-    if not same:
-        raise RuntimeError(f"re-simulated {episode} differs from its stored row: {row} vs {stored}")
+    differs = [k for k in (*METRICS, "halt_reason") if stored is not None and row[k] != stored[k]]
+    if differs:  # e.g. a row of another engine: the batch re-run is drawn, and the caption says so
+        why += (f" (re-simulated by the batch engine; differs from the stored row in "
+                f"{', '.join(differs)}: {', '.join(f'{stored[k]} stored' for k in differs)})")
     tr = results.trajectory
     k_end = row["iterations"]
     feats = tr.features_true[: k_end + 1, 0]

@@ -345,8 +345,9 @@ def compose(out: Path, cfg: SweepConfig, results: pd.DataFrame, findings, ablati
                     "log10. Depth-mode plots: noise-free.")]
     blocks += [Image(f.path, f.caption) for f in paper]
     blocks += [Heading(2, "Example trajectories"),
-               Para("Re-simulated from the stored seeds (each re-run's metrics equal its stored row): IBVS at 170 deg "
-                    "on t1 and, per method and task, the first noise-free failure with true depth.")]
+               Para("Re-simulated by the batch engine from the stored seeds (a caption says so if the re-run's "
+                    "metrics differ from the stored row): IBVS at 170 deg on t1 and, per method and task, the first "
+                    "noise-free episode with true depth that does not succeed.")]
     blocks += [Image(f.path, f.caption) for f in trajectories] or [Para("No example episodes in this grid.")]
     n_atlas = sum(len(figs) for _, figs in atlas)
     blocks += [Heading(2, "Atlas"),
@@ -398,7 +399,7 @@ def build(out: Path | str, *, workers: int | None = None, scheduler: str | None 
     _write(out / f"{REPORT}.md", md)
     _write(out / f"{REPORT}.html", to_html(blocks, f"Reproduction report: {cfg.name}"))
     _write(out / f"{ATLAS}.md", to_markdown(atlas_blocks))
-    _write(out / f"{ATLAS}.html", to_html(atlas_blocks, f"Atlas: {cfg.name}"))
+    _write(out / f"{ATLAS}.html", to_html(atlas_blocks, f"Atlas: {cfg.name}", columns=len(cfg.depth_modes)))
     missing = [p for text in (md, to_markdown(atlas_blocks)) for p in linked_paths(text) if not (out / p).exists()]
     if missing:
         raise RuntimeError(f"the report links files that do not exist: {', '.join(missing[:5])}")

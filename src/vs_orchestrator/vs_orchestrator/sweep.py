@@ -120,13 +120,20 @@ def plan_chunks(episodes: Sequence[Episode], indices: Sequence[int], chunk_size:
     return chunks
 
 
-def fingerprint(cfg: SweepConfig, episodes: Sequence[Episode], gains_text: str) -> str:
-    """What makes stored parts valid for a rerun: config, gains, result columns, episode list."""
+def runner_name(runner: Callable) -> str:
+    """``module.function`` of a chunk runner (through ``functools.partial``)."""
+    fn = getattr(runner, "func", runner)
+    return f"{fn.__module__}.{fn.__qualname__}"
+
+
+def fingerprint(cfg: SweepConfig, episodes: Sequence[Episode], gains_text: str,
+                runner: Callable = batch.run_episodes) -> str:
+    """What makes stored parts valid for a rerun: config, gains, engine, result columns, episode list."""
     h = hashlib.sha256()
     config = cfg.to_dict()
     config.pop("ablations", None)  # what the report runs afterwards, not part of these results
-    h.update(json.dumps({"config": config, "gains": gains_text, "columns": list(batch.COLUMNS)},
-                        sort_keys=True).encode())
+    h.update(json.dumps({"config": config, "gains": gains_text, "columns": list(batch.COLUMNS),
+                         "engine": runner_name(runner)}, sort_keys=True).encode())
     for ep in episodes:
         h.update(f"{ep.method}|{ep.task}|{ep.value!r}|{ep.noise_px!r}|{ep.depth_mode}|{ep.trial}\n".encode())
     return h.hexdigest()
@@ -153,7 +160,7 @@ class Store:
                 raise PlanMismatch(
                     f"{self.dir} holds parts of another sweep (config, gains file or grid changed: "
                     f"{stored.get('episodes')} episodes stored vs {plan['episodes']} now); "
-                    "use another --out or --restart to discard them")
+                    "use another --out or --restart to discard them (`make run RUN_ARGS=--restart`)")
         else:
             _atomic_write_text(plan_path, json.dumps(plan, indent=2) + "\n")
 
@@ -330,8 +337,8 @@ def run_sweep(
     workers = int(workers or os.cpu_count() or 1)
     gains_text = Path(gains_path or gains_mod.default_gains_path()).read_text()
     store = Store(out)
-    store.open({"fingerprint": fingerprint(cfg, episodes, gains_text), "episodes": len(episodes),
-                "config": cfg.name}, restart)
+    store.open({"fingerprint": fingerprint(cfg, episodes, gains_text, runner), "episodes": len(episodes),
+                "config": cfg.name, "engine": runner_name(runner)}, restart)
     done = store.done()
     todo = [i for i in range(len(episodes)) if i not in done]
     size = chunk_size or default_chunk_size(len(episodes), workers)

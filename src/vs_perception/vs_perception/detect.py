@@ -14,7 +14,7 @@ features with the camera's intrinsics (``to_features``).
 Edge fit: along each side, profiles normal to it (bilinear samples every 0.25 px, up to half a cell
 or ``edge_halfwidth_px`` either side, sides' ends within 0.6 cell of a corner left out) locate the
 edge as the centroid of the intensity gradient (the edge itself for any symmetric blur of an ideal
-step, up to the bilinear sampling: 0.003 px median on the workbench's renders); a
+step, up to the bilinear sampling: 0.005 px median on the workbench's renders); a
 total-least-squares line through those points, two passes. When a pass moves a corner by more than ``max_edge_shift_px``, cornerSubPix's corners are
 kept.
 

@@ -173,13 +173,13 @@ class SimNode(Node):
         ep.stamp, ep.twist, ep.progressed = stamp, None, False
         header_stamp = to_stamp(stamp)
         messages = []
-        if self.lockstep:
-            self._clock_ns = stamp
-            messages.append((self._clock_pub, Clock(clock=header_stamp)))
         for pub, f in ((self._features_pub, f_meas), (self._true_pub, f_true)):
             msg = FeaturePoints(episode=ep.info.episode, iteration=ep.k)
             msg.header.stamp, msg.header.frame_id = header_stamp, self.cfg["camera_frame"]
             messages.append((pub, fill_points(msg, *self.camera.from_core(f[0]), z_true[0])))
+        if self.lockstep:  # after the features, so that the controller starts at once (it stamps with theirs)
+            self._clock_ns = stamp
+            messages.insert(1, (self._clock_pub, Clock(clock=header_stamp)))
         pose = PoseStamped()
         pose.header.stamp, pose.header.frame_id = header_stamp, self.cfg["world_frame"]
         messages.append((self._pose_pub, fill_pose(pose, ep.T[0])))

@@ -1,0 +1,250 @@
+"""Lockstep control steps per second through the node graph, and controller latency.
+
+1. graph: the graph engine (``vs_orchestrator.graph``) with one worker, i.e. sim_node, metrics_node
+   and a controller node in three processes on one ROS domain, in lockstep (the simulator waits for
+   the twist and for the metrics' verdict of every step). One episode of STEPS control steps per
+   method (halt thresholds out of reach), bags on and off; steps/s = STEPS / the episode's wall time
+   (start_episode to EpisodeResult).
+2. loop: sim_node (lockstep, not waiting for a metrics node) and a controller node in two processes:
+   the control loop alone; steps/s between measurements 10 and STEPS.
+3. latency: a ControllerNode in this process, stepped with EventsExecutor.spin_once as its executable
+   does, fed at RATE_HZ over best-effort QoS by a stand-in camera in another process; the time from
+   the feature message's callback to the twist published (``ControllerNode.latencies``); median, p99.
+   ``law`` is the vs_core law call alone on the same input (batch of one), for comparison.
+
+Run: `make bench` or `python benchmarks/bench_graph.py [--quick]` after `source scripts/ros-env.sh`.
+Record the printed tables in benchmarks/README.md.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import argparse
+import math
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+METHODS = ("ibvs", "pcsh", "2.5d", "kd")
+TASK = ("t3", 20.0)
+NOISE_PX = 0.5
+RATE_HZ = 100.0
+
+
+def graph_rate(method: str, steps: int, bags: bool, workdir: Path) -> float:
+    from vs_core.halt import HaltCriteria
+    from vs_orchestrator import graph
+    from vs_orchestrator.config import Episode
+
+    criteria = HaltCriteria(success_px=1e-12, steady_px=1e-15, max_iterations=steps)
+    stamps = []
+    options = graph.GraphOptions(workers=1, bag_dir=(workdir / "bags") if bags else None, log_dir=workdir / "logs",
+                                 on_event=lambda w, e, d: stamps.append(time.perf_counter()) if e == "episode" else None)
+    warm = Episode(method, *TASK, NOISE_PX, "true", 0)
+    timed = Episode(method, *TASK, NOISE_PX, "true", 1)
+    rows = graph.run_episodes([warm, timed], 0, criteria=criteria, options=options)
+    assert [r["iterations"] for r in rows] == [steps, steps], rows
+    return steps / (stamps[1] - stamps[0])
+
+
+def loop_rate(method: str, steps: int, workdir: Path) -> float:
+    """sim_node + controller only; this process starts the episode and times the measurements."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from vs_interfaces.msg import FeaturePoints
+    from vs_interfaces.srv import StartEpisode
+
+    from vs_graph import contract
+    from vs_orchestrator import graph
+
+    domains, locks = graph.claim_domains(1)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domains[0]), "VS_PARENT_PID": str(os.getpid())}
+    procs = [graph.NodeProcess("sim", [str(graph.executable("vs_sim", "sim_node")), "--ros-args", "-p", "lockstep:=true",
+                                       "-p", "rate_hz:=32.0"], env, workdir / "loop-sim.log").start(),
+             graph.NodeProcess("controller", [str(graph.controller_executable(method)), "--ros-args", "-p",
+                                              "use_sim_time:=true", "-p", "input_qos:=reliable", "-p",
+                                              "control_rate_hz:=32.0", "-p", "success_px:=0.0"],
+                               env, workdir / "loop-controller.log").start()]
+    context = Context()
+    rclpy.init(context=context, domain_id=domains[0], signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node("bench_loop", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        times = {}
+        node.create_subscription(FeaturePoints, contract.FEATURES,
+                                 lambda m: times.setdefault((m.episode, m.iteration), time.perf_counter()), contract.STREAM)
+        client = node.create_client(StartEpisode, contract.START_EPISODE)
+        deadline = time.monotonic() + 60
+        while not (client.service_is_ready() and node.count_publishers(contract.CMD_TWIST)) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        time.sleep(1.0)  # let discovery settle
+        for episode in (0, 1):
+            future = client.call_async(StartEpisode.Request(
+                episode=episode, method=method, task=TASK[0], value=TASK[1], noise_px=NOISE_PX, depth_mode="true",
+                seed=episode, max_iterations=steps))
+            executor.spin_until_future_complete(future, timeout_sec=10)
+            assert future.result().accepted, future.result().message
+            while (episode, steps) not in times and time.monotonic() < deadline + 120:
+                executor.spin_once(timeout_sec=0.1)
+        return (steps - 10) / (times[(1, steps)] - times[(1, 10)])
+    finally:
+        graph.stop_all(procs)
+        rclpy.try_shutdown(context=context)
+        for fh in locks:
+            fh.close()
+
+
+def camera_standin(rate_hz: float, seconds: float) -> None:
+    """--camera mode: publish noisy features of the start pose at rate_hz on best-effort QoS."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from vs_interfaces.msg import FeaturePoints
+
+    from vs_core import tasks
+    from vs_core.camera import project
+    from vs_core.scene import Scene, camera_points
+    from vs_graph import contract
+    from vs_graph.convert import fill_points, to_stamp
+
+    scene = Scene()
+    X_c = camera_points(tasks.start_pose(TASK[0], np.array([TASK[1]])), scene.target_points)[0]
+    f = project(X_c, scene.focal_px)
+    rng = np.random.default_rng(0)
+    rclpy.init()
+    node = rclpy.create_node("bench_camera")
+    pub = node.create_publisher(FeaturePoints, contract.FEATURES, contract.SENSOR)
+    k = [0]
+
+    def tick():
+        msg = FeaturePoints(episode=0, iteration=k[0])
+        msg.header.stamp = to_stamp(node.get_clock().now().nanoseconds)
+        g = f + NOISE_PX * rng.standard_normal(f.shape)
+        pub.publish(fill_points(msg, g[:, 0], g[:, 1], X_c[:, 2]))
+        k[0] += 1
+
+    node.create_timer(1.0 / rate_hz, tick)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    end = time.monotonic() + seconds
+    try:
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    rclpy.try_shutdown()
+
+
+def latency(method: str, seconds: float) -> tuple[float, float, int]:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import CameraInfo
+    from vs_interfaces.msg import FeaturePoints
+
+    from vs_controllers.controller_node import ControllerNode
+    from vs_core.scene import Scene
+    from vs_graph import contract
+    from vs_graph.convert import Intrinsics, fill_points
+    from vs_orchestrator import graph
+
+    domains, locks = graph.claim_domains(1)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domains[0]), "VS_PARENT_PID": str(os.getpid())}
+    camera = subprocess.Popen([sys.executable, __file__, "--camera", str(seconds + 3.0)], env=env, start_new_session=True)
+    context = Context()
+    rclpy.init(context=context, domain_id=domains[0], signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = ControllerNode(method, context=context, parameter_overrides=[
+            Parameter("control_rate_hz", value=RATE_HZ), Parameter("max_linear_speed", value=math.inf),
+            Parameter("max_angular_speed", value=math.inf), Parameter("success_px", value=0.0)])
+        io = rclpy.create_node("bench_io", context=context)
+        scene = Scene()
+        cam = Intrinsics(scene.focal_px, scene.focal_px)
+        io.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.LATCHED).publish(cam.to_msg("camera_optical_frame"))
+        goal = FeaturePoints()
+        io.create_publisher(FeaturePoints, contract.GOAL_FEATURES, contract.LATCHED).publish(
+            fill_points(goal, *cam.from_core(scene.goal_features), scene.goal_depths))
+        executor = EventsExecutor(context=context)
+        executor.add_node(node)
+        executor.add_node(io)
+        start = time.monotonic()
+        while time.monotonic() < start + 2.0:  # discovery and warm-up
+            executor.spin_once(timeout_sec=0.05)
+        node.latencies.clear()
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        lat = np.array(node.latencies) * 1e3
+        return float(np.median(lat)), float(np.percentile(lat, 99)), lat.size
+    finally:
+        camera.send_signal(signal.SIGINT)
+        try:
+            camera.wait(5)
+        except subprocess.TimeoutExpired:
+            camera.kill()
+        rclpy.try_shutdown(context=context)
+        for fh in locks:
+            fh.close()
+
+
+def law_time(method: str, repeats: int = 500) -> float:
+    from vs_core import control, engine, gains, tasks
+    from vs_core.camera import project
+    from vs_core.scene import Scene, camera_points
+
+    scene = Scene()
+    law = control.make_law(method, engine.scene_goal(scene), gains.load_gains(method))
+    X_c = camera_points(tasks.start_pose(TASK[0], np.array([TASK[1]])), scene.target_points)
+    f, z = project(X_c, scene.focal_px), X_c[..., 2]
+    state = law.initial_state((1,))
+    t = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        law(f, z, state)
+        t.append(time.perf_counter() - t0)
+    return float(np.median(t)) * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="fewer steps, shorter latency runs")
+    ap.add_argument("--methods", nargs="*", default=list(METHODS))
+    ap.add_argument("--camera", type=float, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.camera is not None:
+        camera_standin(RATE_HZ, args.camera)
+        return
+    steps = 300 if args.quick else 2000
+    seconds = 3.0 if args.quick else 10.0
+    load = os.getloadavg()
+    print(f"{os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; task {TASK[0]} {TASK[1]:g}, "
+          f"noise {NOISE_PX} px, {steps} lockstep steps per episode, latency at {RATE_HZ:g} Hz for {seconds:g} s")
+    print(f"{'method':<6} {'graph steps/s':>13} {'  no bags':>9} {'loop steps/s':>12} {'latency ms':>10} "
+          f"{'p99 ms':>7} {'samples':>7} {'law ms':>7}")
+    with tempfile.TemporaryDirectory(prefix="vs-bench-graph-") as tmp:
+        workdir = Path(tmp)
+        for method in args.methods:
+            with_bags = graph_rate(method, steps, True, workdir)
+            no_bags = graph_rate(method, steps, False, workdir)
+            loop = loop_rate(method, steps, workdir)
+            median, p99, n = latency(method, seconds)
+            print(f"{method:<6} {with_bags:>13,.0f} {no_bags:>9,.0f} {loop:>12,.0f} {median:>10.3f} {p99:>7.3f} {n:>7} "
+                  f"{law_time(method):>7.3f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
