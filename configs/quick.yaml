@@ -12,8 +12,10 @@ noise_px: [0.0, 0.4, 0.8]
 depth_modes: ["true", goal, initial]
 trials: 10
 max_iterations: 300
+# Variants run by the report on the cells of the claims that do not fully reproduce (4 trials per
+# noisy cell, to stay within the main job's 2 minutes).
 ablations:
-  interaction_goal: {interaction: goal}
-  interaction_mean: {interaction: mean}
-  target_0.3m: {scene: {target_size_m: 0.3}}
-  uniform_gains: {gains: uniform}
+  interaction_goal: {interaction: goal, trials: 4}
+  interaction_mean: {interaction: mean, trials: 4}
+  target_0.3m: {scene: {target_size_m: 0.3}, trials: 4}
+  uniform_gains: {gains: uniform, trials: 4}

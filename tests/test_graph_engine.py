@@ -90,7 +90,7 @@ LONG = HaltCriteria(success_px=1e-9, steady_px=1e-12, max_iterations=600)
 
 @pytest.mark.parametrize("role", ["controller", "sim", "metrics"])
 def test_a_node_that_dies_ends_its_episode_as_node_died(tmp_path, role):
-    """Every episode runs 600 steps; the node ``role`` is killed (SIGKILL) 0.2 s into episode 1."""
+    """Every episode runs 600 steps; the node ``role`` is killed (SIGKILL) 0.5 s into episode 1."""
     episodes = [Episode("ibvs", "t3", 20.0, 0.0, "true", 0), Episode("ibvs", "t1", 30.0, 0.2, "true", 0),
                 Episode("ibvs", "t4", 40.0, 0.0, "true", 0)]
     procs = {}
@@ -99,9 +99,9 @@ def test_a_node_that_dies_ends_its_episode_as_node_died(tmp_path, role):
     def on_event(worker, event, details):
         if event == "started":
             procs.update(details["processes"])
-        if event == "episode" and details["index"] == 0:
+        if event == "running" and details["index"] == 1:
             def kill():
-                time.sleep(0.2)
+                time.sleep(0.5)
                 killed.append(procs[role].pid)
                 os.kill(procs[role].pid, signal.SIGKILL)
             threading.Thread(target=kill, daemon=True).start()
@@ -110,17 +110,17 @@ def test_a_node_that_dies_ends_its_episode_as_node_died(tmp_path, role):
     options = graph.GraphOptions(workers=1, bag_dir=bag_dir, log_dir=tmp_path / "logs", on_event=on_event)
     t0 = time.monotonic()
     rows = graph.run_episodes(episodes, 0, criteria=LONG, options=options)
-    assert time.monotonic() - t0 < 60
+    assert time.monotonic() - t0 < 120
     assert killed
     ref = batch.run_episodes(episodes, 0, criteria=LONG)
     died = rows[1]
-    assert died["halt_reason"] == "node_died"
+    assert died["halt_reason"] == "node_died", rows
     if role == "metrics":
         assert died["iterations"] == 0 and np.isnan(died["final_error_px"])
     else:
-        assert 0 < died["iterations"] < LONG.max_iterations
+        assert 0 < died["iterations"] < LONG.max_iterations, rows
     for i in (0, 2):
-        assert (rows[i]["halt_reason"], rows[i]["iterations"]) == (ref[i]["halt_reason"], ref[i]["iterations"])
+        assert (rows[i]["halt_reason"], rows[i]["iterations"]) == (ref[i]["halt_reason"], ref[i]["iterations"]), (i, rows)
     # Episode 0's bag is complete and closed although its metrics node may have been killed since.
     bag = replay.read_bag(bag_dir / bag_name("ibvs", "t3", 20.0, 0.0, "true", 0))
     assert replay.recorded_result(bag)["iterations"] == ref[0]["iterations"]

@@ -63,16 +63,17 @@ class Graph:
     """Sim (lockstep, waits for the metrics), a controller (or a stand-in) and the metrics node, and a
     probe that records every message on the episode's topics, all on one stepped executor."""
 
-    def __init__(self, context, bag_dir, method="ibvs", controller=True):
+    def __init__(self, context, bag_dir, method="ibvs", controller=True, lockstep=True, rate=RATE):
         self.sim = SimNode(context=context, parameter_overrides=[
-            Parameter("lockstep", value=True), Parameter("rate_hz", value=RATE), Parameter("wait_for_metrics", value=True)])
+            Parameter("lockstep", value=lockstep), Parameter("rate_hz", value=rate),
+            Parameter("wait_for_metrics", value=lockstep)])
         self.metrics = MetricsNode(context=context, parameter_overrides=[
             Parameter("bag_dir", value=str(bag_dir)), Parameter("status_topic", value="controller/status")])
         nodes = [self.sim, self.metrics]
         if controller:
             self.controller = ControllerNode(method, "controller", context=context, parameter_overrides=[
-                Parameter("use_sim_time", value=True), Parameter("input_qos", value="reliable"),
-                Parameter("control_rate_hz", value=RATE), Parameter("max_linear_speed", value=math.inf),
+                Parameter("use_sim_time", value=lockstep), Parameter("input_qos", value="reliable" if lockstep else "sensor_data"),
+                Parameter("control_rate_hz", value=rate), Parameter("max_linear_speed", value=math.inf),
                 Parameter("max_angular_speed", value=math.inf)])
             nodes.append(self.controller)
         self.probe = rclpy.create_node("probe", context=context)
@@ -211,4 +212,26 @@ def test_a_law_failure_status_halts_the_episode(context, tmp_path):
     bag = replay.read_bag(tmp_path / "bags" / bag_name("kd", "t1", 90.0, 0.0, "goal", 0))
     assert [m.iteration for _, m in bag["/features"]] == [0, 1, 2, 3]  # not the measurement 4 it let through
     assert len(bag["/cmd_twist"]) == len(bag["/controller/status"]) == 4
+    assert replay.recompute(bag) == replay.recorded_result(bag)
+
+
+def test_a_fixed_rate_episode_on_the_wall_clock_ends_with_its_result(context, tmp_path):
+    """The simulator at 50 Hz of wall time, the controller on best-effort input: the metrics node joins
+    the measurements by stamp, halts at success and the halt progress stops the simulator."""
+    g = Graph(context, tmp_path / "bags", "ibvs", lockstep=False, rate=50.0)
+    try:
+        result = g.run(timeout=20.0, episode=2, method="ibvs", task="t3", value=20.0, noise_px=0.0, depth_mode="true",
+                       trial=0, base_seed=0, seed=0, max_iterations=300)
+        g.step.spin_for(0.2)
+        assert not g.sim.episode.running and g.sim.episode.stop_reason == "success"
+    finally:
+        g.close()
+    law = control.make_law("ibvs", engine.scene_goal(SCENE), gains.load_gains("ibvs"))
+    ref = engine.run(law, tasks.start_pose("t3", np.array([20.0])), np.zeros(1, np.uint64), np.zeros(1), "true", SCENE).row(0)
+    assert result.halt_reason == ref["halt_reason"] == "success"
+    # A twist that misses its 20 ms frame is applied a frame later (wall clock, a loaded machine): slower, never
+    # faster than lockstep, and the same convergence.
+    assert ref["iterations"] - 1 <= result.iterations <= ref["iterations"] + 15
+    bag = replay.read_bag(tmp_path / "bags" / bag_name("ibvs", "t3", 20.0, 0.0, "true", 0))
+    assert "/clock" not in bag and len(bag["/features"]) == result.iterations + 1
     assert replay.recompute(bag) == replay.recorded_result(bag)

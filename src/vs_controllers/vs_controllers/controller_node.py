@@ -12,6 +12,7 @@ Executables: ibvs_node, vs25d_node, kd_node, pcsh_node (``main_<method>``).
 from __future__ import annotations
 
 import collections
+import struct
 import time
 
 import numpy as np
@@ -24,8 +25,8 @@ from vs_core import gains as core_gains
 from vs_core.control import LAWS, Goal, LawStatus, make_law
 from vs_core.halt import mean_point_error
 from vs_core.scene import depth_estimate
-from vs_graph import contract
-from vs_graph.convert import Intrinsics, fill_twist, point_arrays, stamp_ns, to_stamp
+from vs_graph import contract, wire
+from vs_graph.convert import Intrinsics, point_arrays
 from vs_graph.params import ParameterError, declare, load_spec
 from vs_graph.runtime import run_node
 
@@ -97,7 +98,8 @@ class ControllerNode(Node):
         msg_type = TwistStamped if cfg["twist_stamped"] else Twist
         self._twist_pub = self.create_publisher(msg_type, contract.CMD_TWIST, contract.COMMANDS)
         self._status_pub = self.create_publisher(ControllerStatus, contract.STATUS, contract.STATUS_QOS)
-        self.create_subscription(FeaturePoints, contract.FEATURES, self._on_features, contract.INPUT_QOS[cfg["input_qos"]])
+        self.create_subscription(FeaturePoints, contract.FEATURES, self._on_features, contract.INPUT_QOS[cfg["input_qos"]],
+                                 raw=True)
         if not cfg["goal_u"]:
             self.create_subscription(FeaturePoints, contract.GOAL_FEATURES, self._on_goal, contract.LATCHED)
         self.create_subscription(CameraInfo, contract.CAMERA_INFO, self._on_camera_info, contract.LATCHED)
@@ -143,22 +145,28 @@ class ControllerNode(Node):
             self._waiting_code = code
             self._publish_status(code, self.get_clock().now().nanoseconds, *self._last_ids, message=_WAITING[code])
 
-    def _on_features(self, msg: FeaturePoints) -> None:
+    def _on_features(self, data: bytes) -> None:
         received = time.perf_counter()
         now_ns = self.get_clock().now().nanoseconds
         self._last_receive_ns = now_ns
         self._stale_reported = False
-        stamp = stamp_ns(msg.header.stamp)
+        try:
+            msg = wire.decode_features(data)
+        except (ValueError, struct.error, UnicodeDecodeError) as exc:
+            self._log_rejected(f"undecodable features message ignored: {exc}")
+            return
+        stamp = msg.stamp
         key = (msg.episode, msg.iteration, stamp)
         if key == self._last_key:  # a resent measurement: answer it again, never step the law twice
-            self._publish(*self._last_out)
+            for pub, out in zip((self._twist_pub, self._status_pub), self._last_out):
+                pub.publish(out)
             return
         if msg.episode != self._episode:
             self._reset(msg.episode)
         self._last_ids = (msg.episode, msg.iteration)
-        out = (stamp, msg.episode, msg.iteration, *self._step(msg, stamp, now_ns))
-        self._last_key, self._last_out = key, out
-        self._publish(*out, received=received)
+        self._last_key = key
+        self._last_out = self._publish(stamp, msg.episode, msg.iteration, *self._step(msg, stamp, now_ns),
+                                       received=received)
 
     def _reset(self, episode: int) -> None:
         self._episode = episode
@@ -168,7 +176,7 @@ class ControllerNode(Node):
 
     # --- the control step -------------------------------------------------------------------------
 
-    def _step(self, msg: FeaturePoints, stamp: int, now_ns: int):
+    def _step(self, msg: wire.Features, stamp: int, now_ns: int):
         """(twist (6,) [m/s, rad/s], code, law_status, error_px, message) for one feature message."""
         nan = float("nan")
         if self._law is None:
@@ -179,7 +187,7 @@ class ControllerNode(Node):
             self._log_rejected(text)
             return ZERO, ControllerStatus.STALE_INPUT, 0, nan, text
         mode = self.cfg["depth_mode"]
-        x, y, depth = point_arrays(msg)
+        x, y, depth = msg.u, msg.v, msg.depth
         need_depth = mode == "true" or (mode == "initial" and self._z_initial is None)
         problem = check_points(x, y, depth, self._goal.n_points, need_depth)
         if problem is not None:
@@ -210,25 +218,22 @@ class ControllerNode(Node):
     # --- outputs ----------------------------------------------------------------------------------
 
     def _publish(self, stamp: int, episode: int, iteration: int, twist, code, law_status, error, message,
-                 received: float | None = None) -> None:
+                 received: float | None = None) -> tuple[bytes, bytes]:
+        """Publish the twist, then the status; return both messages' bytes (for a resend)."""
         if self.cfg["twist_stamped"]:
-            out = TwistStamped()
-            out.header.stamp = to_stamp(stamp)
-            out.header.frame_id = self.cfg["output_frame"]
-            fill_twist(out.twist, twist)
+            out = wire.encode_twist_stamped(stamp, self.cfg["output_frame"], twist)
         else:
-            out = fill_twist(Twist(), twist)
+            out = wire.encode_twist(twist)
         self._twist_pub.publish(out)
         if received is not None:
             self.latencies.append(time.perf_counter() - received)
-        self._publish_status(code, stamp, episode, iteration, law_status, error, message)
+        return out, self._publish_status(code, stamp, episode, iteration, law_status, error, message)
 
-    def _publish_status(self, code, stamp, episode, iteration, law_status=0, error=float("nan"), message="") -> None:
-        status = ControllerStatus(code=int(code), law_status=int(law_status), method=self.method,
-                                  episode=int(episode), iteration=int(iteration), error_px=float(error), message=message)
-        status.header.stamp = to_stamp(max(stamp, 0))
-        status.header.frame_id = self.cfg["output_frame"]
-        self._status_pub.publish(status)
+    def _publish_status(self, code, stamp, episode, iteration, law_status=0, error=float("nan"), message="") -> bytes:
+        data = wire.encode_status(max(stamp, 0), self.cfg["output_frame"], int(code), int(law_status), self.method,
+                                  int(episode), int(iteration), float(error), message)
+        self._status_pub.publish(data)
+        return data
 
     def _watchdog(self) -> None:
         """No feature message for command_timeout_s: one zero twist and STALE_INPUT, then keep waiting."""

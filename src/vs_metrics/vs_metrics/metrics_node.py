@@ -1,16 +1,17 @@
 """The metrics node: halt criteria and metrics of each episode, its result, and its bag.
 
-It joins the streams of one measurement (features, features_true, camera_pose by stamp; /clock too
-in lockstep), applies vs_core's halt criteria to it (``EpisodeMetrics``, the batch engine's code),
-publishes its verdict on ``episode_progress`` (the simulator stops at a halt verdict; in lockstep it
-also waits for it), then takes the controller's twist and status for that measurement: a law failure
-halts there. At a halt it publishes the EpisodeResult and closes the episode's bag.
+It joins the streams of one measurement (features, features_true by (episode, iteration); camera_pose,
+and /clock in lockstep, by stamp), applies vs_core's halt criteria to it (``EpisodeMetrics``, the batch
+engine's code), publishes its verdict on ``episode_progress`` (the simulator stops at a halt verdict;
+in lockstep it also waits for it), then takes the controller's twist and status for that measurement:
+a law failure halts there. At a halt it publishes the EpisodeResult and closes the episode's bag.
 
 The bag holds, in stamp order: the episode's EpisodeInfo, goal_features and camera_info (stamped with
 measurement 0), then for every measurement k = 0..K its /clock, features, features_true, camera_pose
 and episode_progress, and the controller's cmd_twist and status of k for k < K (and of K when the law
 failed at K), then the EpisodeResult. Messages of measurement K + 1 that a law failure let through are
-not part of the episode.
+not part of the episode. The per-step streams are subscribed raw (vs_graph.wire): the bag gets the
+bytes as they came.
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ from std_srvs.srv import Trigger
 from vs_interfaces.msg import ControllerStatus, EpisodeInfo, EpisodeProgress, EpisodeResult, FeaturePoints
 
 from vs_core.halt import Halt
-from vs_graph import contract
-from vs_graph.convert import Intrinsics, point_arrays, pose_matrix, stamp_ns, to_stamp
+from vs_graph import contract, wire
+from vs_graph.convert import Intrinsics, matrix_from_quaternion, point_arrays, stamp_ns, to_stamp
 from vs_graph.params import declare, load_spec
 from vs_graph.runtime import run_node
 
@@ -39,6 +40,10 @@ from vs_metrics.episode import EpisodeMetrics, episode_criteria
 SPECS = load_spec("vs_metrics", "parameters.yaml")
 MAX_BUFFERED = 4096
 """Messages kept per stream while waiting for the rest of their measurement (or for their episode)."""
+TYPES = {"episode": EpisodeInfo, "goal": FeaturePoints, "camera_info": CameraInfo, "features": FeaturePoints,
+         "features_true": FeaturePoints, "pose": PoseStamped, "twist": TwistStamped, "status": ControllerStatus,
+         "clock": Clock, "progress": EpisodeProgress, "result": EpisodeResult}
+TYPE_NAMES = {kind: ros_type_name(t) for kind, t in TYPES.items()}
 
 
 @dataclass
@@ -67,34 +72,35 @@ class MetricsNode(Node):
         self._finished: set[int] = set()
         self._goal: FeaturePoints | None = None
         self._camera: Intrinsics | None = None
-        self._latched: dict[str, object] = {}
-        self._points: dict[str, dict] = {contract.FEATURES: {}, contract.FEATURES_TRUE: {}}
+        self._latched: dict[str, bytes] = {}
+        # (episode, iteration) -> (wire.Features, bytes); stamp -> (decoded, bytes)
+        self._points: dict[str, dict] = {"features": {}, "features_true": {}}
         self._stamped: dict[str, dict] = {"pose": {}, "twist": {}, "status": {}, "clock": {}}
 
         self._result_pub = self.create_publisher(EpisodeResult, contract.EPISODE_RESULT, contract.RESULTS)
         self._progress_pub = self.create_publisher(EpisodeProgress, contract.EPISODE_PROGRESS, contract.STREAM)
-        self._subs = {}
-        for msg_type, topic, callback, qos in (
-            (EpisodeInfo, contract.EPISODE, self._on_episode, contract.LATCHED),
-            (FeaturePoints, contract.GOAL_FEATURES, self._on_goal, contract.LATCHED),
-            (CameraInfo, contract.CAMERA_INFO, self._on_camera_info, contract.LATCHED),
-            (FeaturePoints, contract.FEATURES, lambda m: self._on_points(contract.FEATURES, m), contract.STREAM),
-            (FeaturePoints, contract.FEATURES_TRUE, lambda m: self._on_points(contract.FEATURES_TRUE, m), contract.STREAM),
-            (PoseStamped, contract.CAMERA_POSE, lambda m: self._on_stamped("pose", m.header.stamp, m), contract.STREAM),
-            (TwistStamped, contract.CMD_TWIST, lambda m: self._on_stamped("twist", m.header.stamp, m), contract.STREAM),
-            (ControllerStatus, cfg["status_topic"], lambda m: self._on_stamped("status", m.header.stamp, m), contract.STATUS_QOS),
-            (Clock, contract.CLOCK, lambda m: self._on_stamped("clock", m.clock, m), contract.STREAM),
-        ):
-            self._subs[topic] = self.create_subscription(msg_type, topic, callback, qos)
+        subs = {
+            "episode": self.create_subscription(EpisodeInfo, contract.EPISODE, self._on_episode, contract.LATCHED),
+            "goal": self.create_subscription(FeaturePoints, contract.GOAL_FEATURES, self._on_goal, contract.LATCHED),
+            "camera_info": self.create_subscription(CameraInfo, contract.CAMERA_INFO, self._on_camera_info,
+                                                    contract.LATCHED),
+        }
+        raw = {
+            "features": (FeaturePoints, contract.FEATURES, lambda d: self._on_points("features", d), contract.STREAM),
+            "features_true": (FeaturePoints, contract.FEATURES_TRUE, lambda d: self._on_points("features_true", d),
+                              contract.STREAM),
+            "pose": (PoseStamped, contract.CAMERA_POSE, lambda d: self._on_stamped("pose", d), contract.STREAM),
+            "twist": (TwistStamped, contract.CMD_TWIST, lambda d: self._on_stamped("twist", d), contract.STREAM),
+            "status": (ControllerStatus, cfg["status_topic"], lambda d: self._on_stamped("status", d), contract.STATUS_QOS),
+            "clock": (Clock, contract.CLOCK, lambda d: self._on_stamped("clock", d), contract.STREAM),
+        }
+        for kind, (msg_type, topic, callback, qos) in raw.items():
+            subs[kind] = self.create_subscription(msg_type, topic, callback, qos, raw=True)
         # A second, transient-local subscription gets the twists a controller published before it was
-        # matched (the volatile one alone stalls such an episode); the first matches any publisher.
+        # matched (the volatile one alone stalled such an episode); the first matches any publisher.
         self._late_twists = self.create_subscription(TwistStamped, contract.CMD_TWIST,
-                                                     lambda m: self._on_stamped("twist", m.header.stamp, m),
-                                                     contract.COMMANDS)
-        self._topic = {key: self._subs[topic].topic_name for key, topic in (
-            ("episode", contract.EPISODE), ("goal", contract.GOAL_FEATURES), ("camera_info", contract.CAMERA_INFO),
-            ("features", contract.FEATURES), ("features_true", contract.FEATURES_TRUE), ("pose", contract.CAMERA_POSE),
-            ("twist", contract.CMD_TWIST), ("status", cfg["status_topic"]), ("clock", contract.CLOCK))}
+                                                     lambda d: self._on_stamped("twist", d), contract.COMMANDS, raw=True)
+        self._topic = {kind: sub.topic_name for kind, sub in subs.items()}
         self._topic["progress"] = self._progress_pub.topic_name
         self._topic["result"] = self._result_pub.topic_name
         self.create_service(Trigger, contract.ABORT_EPISODE, self._on_abort)
@@ -120,7 +126,7 @@ class MetricsNode(Node):
 
     def _on_goal(self, msg: FeaturePoints) -> None:
         self._goal = msg
-        self._latched["goal"] = msg
+        self._latched["goal"] = serialize_message(msg)
         self._advance()
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
@@ -129,23 +135,24 @@ class MetricsNode(Node):
         except ValueError as exc:
             self.get_logger().error(f"camera_info ignored: {exc}")
             return
-        self._latched["camera_info"] = msg
+        self._latched["camera_info"] = serialize_message(msg)
         self._advance()
 
-    def _on_points(self, topic: str, msg: FeaturePoints) -> None:
-        table = self._points[topic]
+    def _on_points(self, kind: str, data: bytes) -> None:
+        msg = wire.decode_features(data)
+        table = self._points[kind]
         key = (msg.episode, msg.iteration)
-        if key not in table:
-            table[key] = msg
+        if key not in table:  # a resent measurement: the first copy counts
+            table[key] = (msg, data)
             _bound(table)
             self._advance()
 
-    def _on_stamped(self, kind: str, stamp, msg) -> None:
+    def _on_stamped(self, kind: str, data: bytes) -> None:
         table = self._stamped[kind]
-        ns = stamp_ns(stamp)
-        if ns in table:
-            return  # the answer to a resent measurement: the first one counts
-        table[ns] = msg
+        stamp = wire.decode_clock(data) if kind == "clock" else wire.stamp_of(data)
+        if stamp in table:
+            return  # a resent answer (or the twist from the second subscription): the first counts
+        table[stamp] = (wire.decode_status(data) if kind == "status" else None, data)
         _bound(table)
         self._advance()
 
@@ -163,9 +170,13 @@ class MetricsNode(Node):
                 status = self._stamped["status"].get(rec.stamp)
                 twist = self._stamped["twist"].get(rec.stamp)
                 if status is None or twist is None:
-                    return
-                halt = rec.metrics.control(status.code, status.law_status)
-                self._commit(rec, ("twist", twist), ("status", status))
+                    # At a fixed rate a controller may miss a measurement (best-effort input): once the
+                    # next one is here, go on without this one's answer. In lockstep it always comes.
+                    after = (rec.info.episode, rec.metrics.iteration + 1)
+                    if rec.info.lockstep or not all(after in self._points[k] for k in ("features", "features_true")):
+                        return
+                halt = rec.metrics.control(status[0].code, status[0].law_status) if status else Halt.RUNNING
+                self._commit(rec, "twist", "status")
                 rec.awaiting_control = False
                 if halt != Halt.RUNNING:
                     self._write(rec, "progress", rec.stamp, self._publish_progress(rec, halt))
@@ -173,23 +184,27 @@ class MetricsNode(Node):
                     return
             k = rec.metrics.iteration + 1
             key = (rec.info.episode, k)
-            meas = self._points[contract.FEATURES].get(key)
-            true = self._points[contract.FEATURES_TRUE].get(key)
+            meas = self._points["features"].get(key)
+            true = self._points["features_true"].get(key)
             if meas is None or true is None:
                 return
-            stamp = stamp_ns(true.header.stamp)
+            stamp = true[0].stamp
             pose = self._stamped["pose"].get(stamp)
             clock = self._stamped["clock"].get(stamp)
             if pose is None or (rec.info.lockstep and clock is None):
                 return
-            halt = rec.metrics.observe(self._core(meas), self._core(true), np.asarray(true.depth, dtype=float),
-                                       pose_matrix(pose))
+            _, _, position, quaternion = wire.decode_pose(pose[1])
+            T = np.eye(4)
+            T[:3, :3] = matrix_from_quaternion(*quaternion)
+            T[:3, 3] = position
+            halt = rec.metrics.observe(self._camera.to_core(meas[0].u, meas[0].v),
+                                       self._camera.to_core(true[0].u, true[0].v), true[0].depth, T)
             rec.stamp = stamp
-            del self._points[contract.FEATURES][key], self._points[contract.FEATURES_TRUE][key]
-            self._stamped["pose"].pop(stamp)
-            rec.measurement = [("features", meas), ("features_true", true), ("pose", pose)]
+            del self._points["features"][key], self._points["features_true"][key]
+            del self._stamped["pose"][stamp]
+            rec.measurement = [("features", meas[1]), ("features_true", true[1]), ("pose", pose[1])]
             if clock is not None:
-                rec.measurement.insert(0, ("clock", self._stamped["clock"].pop(stamp)))
+                rec.measurement.insert(0, ("clock", self._stamped["clock"].pop(stamp)[1]))
             rec.measurement.append(("progress", self._publish_progress(rec, halt)))
             if halt != Halt.RUNNING:
                 self._commit(rec)
@@ -197,16 +212,9 @@ class MetricsNode(Node):
                 return
             rec.awaiting_control = True
 
-    def _core(self, msg: FeaturePoints) -> np.ndarray:
-        x, y, _ = point_arrays(msg)
-        return self._camera.to_core(x, y)
-
-    def _criteria(self, info: EpisodeInfo):
-        return episode_criteria(info)
-
     def _begin(self, rec: Record) -> None:
         x, y, _ = point_arrays(self._goal)
-        rec.metrics = EpisodeMetrics(self._criteria(rec.info), self._camera.to_core(x, y))
+        rec.metrics = EpisodeMetrics(episode_criteria(rec.info), self._camera.to_core(x, y))
         if self.cfg["record"]:
             i = rec.info
             try:
@@ -215,29 +223,29 @@ class MetricsNode(Node):
                 self.get_logger().error(f"episode {i.episode}: not recorded: {exc}")
                 return
             stamp0 = stamp_ns(i.header.stamp)
-            self._write(rec, "episode", stamp0, i)
+            self._write(rec, "episode", stamp0, serialize_message(i))
             for kind in ("goal", "camera_info"):
                 self._write(rec, kind, stamp0, self._latched[kind])
 
-    def _publish_progress(self, rec: Record, halt: Halt) -> EpisodeProgress:
-        msg = EpisodeProgress(episode=rec.info.episode, iteration=max(rec.metrics.iteration, 0),
-                              halt_reason="running" if halt == Halt.RUNNING else halt.label, error_px=rec.metrics.error_px)
-        msg.header.stamp = to_stamp(rec.stamp)
-        self._progress_pub.publish(msg)
-        return msg
+    def _publish_progress(self, rec: Record, halt: Halt) -> bytes:
+        data = wire.encode_progress(rec.stamp, rec.info.episode, max(rec.metrics.iteration, 0),
+                                    "running" if halt == Halt.RUNNING else halt.label, rec.metrics.error_px)
+        self._progress_pub.publish(data)
+        return data
 
-    def _commit(self, rec: Record, *control) -> None:
+    def _commit(self, rec: Record, *control: str) -> None:
         """Write measurement k's messages (and the control answering it) to the bag."""
-        for kind, msg in rec.measurement:
-            self._write(rec, kind, rec.stamp, msg)
+        for kind, data in rec.measurement:
+            self._write(rec, kind, rec.stamp, data)
         rec.measurement = []
-        for kind, msg in control:
-            self._stamped[kind].pop(rec.stamp, None)
-            self._write(rec, kind, rec.stamp, msg)
+        for kind in control:
+            entry = self._stamped[kind].pop(rec.stamp, None)
+            if entry is not None:
+                self._write(rec, kind, rec.stamp, entry[1])
 
-    def _write(self, rec: Record, kind: str, stamp: int, msg) -> None:
+    def _write(self, rec: Record, kind: str, stamp: int, data: bytes) -> None:
         if rec.bag is not None:
-            rec.bag.write(self._topic[kind], ros_type_name(msg), stamp, serialize_message(msg))
+            rec.bag.write(self._topic[kind], TYPE_NAMES[kind], stamp, data)
 
     def _finish(self, rec: Record) -> None:
         i = rec.info
@@ -251,7 +259,7 @@ class MetricsNode(Node):
         result.header.stamp = to_stamp(rec.stamp if rec.metrics.tracker is not None else stamp_ns(i.header.stamp))
         rec.done = True
         self._finished.add(i.episode)
-        self._write(rec, "result", stamp_ns(result.header.stamp), result)
+        self._write(rec, "result", stamp_ns(result.header.stamp), serialize_message(result))
         self._close_bag(rec)
         self.results.append(result)
         self._result_pub.publish(result)
@@ -260,13 +268,28 @@ class MetricsNode(Node):
         if rec.bag is not None:
             rec.bag.close()
 
+    def _pending(self, rec: Record) -> str:
+        """What the episode waits for (for the log of an aborted episode)."""
+        if rec.metrics is None:
+            return "no goal_features or camera_info yet"
+        k = rec.metrics.iteration
+        if rec.awaiting_control:
+            missing = [kind for kind in ("twist", "status") if rec.stamp not in self._stamped[kind]]
+            return f"measurement {k} observed, waiting for its " + " and ".join(missing)
+        key = (rec.info.episode, k + 1)
+        have = {kind: key in self._points[kind] for kind in ("features", "features_true")}
+        true = self._points["features_true"].get(key)
+        if true is not None:
+            have.update(camera_pose=true[0].stamp in self._stamped["pose"], clock=true[0].stamp in self._stamped["clock"])
+        return f"waiting for measurement {k + 1}: missing " + ", ".join(kind for kind, ok in have.items() if not ok)
+
     def _on_abort(self, request: Trigger.Request, response: Trigger.Response):
         rec = self._record
         if rec is None or rec.done:
             response.success, response.message = False, "no episode is running"
             return response
         if rec.metrics is None:  # nothing measured yet (no goal or camera_info either)
-            rec.metrics = EpisodeMetrics(self._criteria(rec.info), np.zeros((0, 2)))
+            rec.metrics = EpisodeMetrics(episode_criteria(rec.info), np.zeros((0, 2)))
         self.get_logger().warning(f"episode {rec.info.episode} aborted as node_died; {self._pending(rec)}")
         if rec.measurement:
             self._commit(rec)
@@ -274,22 +297,6 @@ class MetricsNode(Node):
         self._finish(rec)
         response.success, response.message = True, f"episode {rec.info.episode} ended: node_died"
         return response
-
-    def _pending(self, rec: Record) -> str:
-        """What the episode waits for (for the log of an aborted episode)."""
-        if rec.metrics is None:
-            return "no goal_features or camera_info yet"
-        k = rec.metrics.iteration
-        if rec.awaiting_control:
-            have = {kind: rec.stamp in self._stamped[kind] for kind in ("twist", "status")}
-            return f"measurement {k} observed, waiting for its " + " and ".join(kind for kind, ok in have.items() if not ok)
-        key = (rec.info.episode, k + 1)
-        have = {"features": key in self._points[contract.FEATURES], "features_true": key in self._points[contract.FEATURES_TRUE]}
-        true = self._points[contract.FEATURES_TRUE].get(key)
-        if true is not None:
-            stamp = stamp_ns(true.header.stamp)
-            have.update(camera_pose=stamp in self._stamped["pose"], clock=stamp in self._stamped["clock"])
-        return f"waiting for measurement {k + 1}: missing " + ", ".join(kind for kind, ok in have.items() if not ok)
 
     def close(self) -> None:
         """Close the bag of an unfinished episode (shutdown): readable, without a result."""

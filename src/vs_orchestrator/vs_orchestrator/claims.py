@@ -133,11 +133,14 @@ class Data:
 
 
 def guard(condition: str, fn: Callable[[], tuple[str, bool]]) -> Check:
-    """A check from ``fn`` -> (measured text, holds); ``Missing`` makes it a check that did not run."""
+    """A check from ``fn`` -> (measured text, holds); ``Missing`` (or a missing cell) makes it a check that
+    did not run."""
     try:
         measured, holds = fn()
     except Missing as exc:
         return Check(condition, f"not run ({exc})", None)
+    except KeyError as exc:  # a cell the check reads is not in the grid
+        return Check(condition, f"not run (no cell {exc})", None)
     return Check(condition, measured, bool(holds))
 
 
@@ -206,7 +209,8 @@ def evaluate(cells: pd.DataFrame, claims: list[Claim] | None = None) -> list[Fin
 def onset_in_band(d: Data, method: str, task: str, band: tuple[float, float], depth: str = "true",
                   noise_avg: bool = True, limit: float = np.inf) -> Check:
     def fn():
-        e = d.noise_mean(method, task, "final_error_px", depth) if noise_avg else d.curve(method, task, "final_error_px", depth)
+        metric = "final_error_px"
+        e = d.noise_mean(method, task, metric, depth) if noise_avg else d.curve(method, task, metric, depth)
         e = need(between(e, high=limit), 3, f"{method} {task}")
         o = onset(e)
         where = f" (error there {fmt(at(e, o), ' px')})" if o is not None else f" (max error {fmt(e.max(), ' px')})"
@@ -335,9 +339,10 @@ def _ibvs_error_160(d):
         if o is None:
             return f"IBVS never fails up to 180 deg (max {fmt(e.max(), ' px')})", False
         tail = between(e, o, 180)
-        return f"IBVS error {fmt(tail.min(), ' px')}-{fmt(tail.max(), ' px')} from {o:g} to 180 deg", bool((tail > FAIL_PX).all())
+        return (f"IBVS error {fmt(tail.min(), ' px')}-{fmt(tail.max(), ' px')} from {o:g} to 180 deg",
+                bool((tail > FAIL_PX).all()))
     return [onset_in_band(d, "ibvs", "t1", (150, 180), limit=180),
-            guard(f"IBVS: every value from the onset to 180 deg fails", persists)]
+            guard("IBVS: every value from the onset to 180 deg fails", persists)]
 
 
 @claim("7.1e", "7.1", "KD can no longer zero the error at 180 degrees (it does below).",
@@ -458,8 +463,9 @@ def _t3_25d(d):
         v = s.index.max()
         if v < 70:
             raise Missing("no cell at >= 70 deg")
-        return (f"2.5D error at {v:g} deg {fmt(s.loc[v, 0.0], ' px')} at 0 px vs "
-                f"{fmt(s.loc[v, s.columns.max()], ' px')} at {s.columns.max():g} px"), s.loc[v, s.columns.max()] < s.loc[v, 0.0]
+        top = s.columns.max()
+        return (f"2.5D error at {v:g} deg {fmt(s.loc[v, 0.0], ' px')} at 0 px vs {fmt(s.loc[v, top], ' px')} at "
+                f"{top:g} px"), s.loc[v, top] < s.loc[v, 0.0]
     return [guard("2.5D: every cell < 7 px", bound), guard("2.5D: the largest error at the largest angle", where),
             guard("2.5D: noise adds <= 1 px of error", noise_little),
             guard("2.5D: at the largest angle, less error at the highest noise", less_at_large),

@@ -164,7 +164,8 @@ def _ablations(raw, base: Scene) -> tuple[Ablation, ...]:
             raise ConfigError(f"{where}: expected a non-empty mapping of {', '.join(ABLATION_FIELDS)}; got {spec!r}")
         out.append(Ablation(
             name,
-            interaction=_choice(f"{where}.interaction", spec["interaction"], INTERACTIONS) if "interaction" in spec else None,
+            interaction=(_choice(f"{where}.interaction", spec["interaction"], INTERACTIONS)
+                         if "interaction" in spec else None),
             scene=_scene(f"{where}.scene", spec["scene"], base) if "scene" in spec else None,
             gains=_choice(f"{where}.gains", spec["gains"], ABLATION_GAINS) if "gains" in spec else None,
             trials=_number(f"{where}.trials", spec["trials"], 1, 1e6, integer=True) if "trials" in spec else None,

@@ -221,7 +221,7 @@ def render_trajectory(episode, base_seed: int, scene, criteria, interaction: str
     row = batch.row(episode, base_seed, results, 0)
     differs = [k for k in (*METRICS, "halt_reason") if stored is not None and row[k] != stored[k]]
     if differs:  # e.g. a row of another engine: the batch re-run is drawn, and the caption says so
-        why += (f" (re-simulated by the batch engine; differs from the stored row in "
+        why += (" (re-simulated by the batch engine; differs from the stored row in "
                 f"{', '.join(differs)}: {', '.join(f'{stored[k]} stored' for k in differs)})")
     tr = results.trajectory
     k_end = row["iterations"]

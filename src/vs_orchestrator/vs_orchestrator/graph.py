@@ -78,7 +78,8 @@ class GraphOptions:
     resend_period_s: float = 0.25
     on_event: Callable[[int, str, dict], None] | None = field(default=None, compare=False)
     """Called from a worker thread as on_event(worker, event, details): events ``started`` (details:
-    the NodeProcess objects by role), ``episode`` (details: index, row) and ``died``. For tests."""
+    the NodeProcess objects by role), ``running`` (the simulator accepted episode ``index``),
+    ``episode`` (details: index, row) and ``died``. For tests."""
 
 
 class GraphError(RuntimeError):
@@ -363,6 +364,7 @@ class _Worker:
         response = future.result()
         if not response.accepted:
             raise GraphError(f"episode {index} ({ep}): the simulator refused it: {response.message}")
+        self._event("running", index=index)
         self._spin_until(lambda: index in self.results, r.episode_timeout_s, f"result of episode {index}")
         return result_row(ep, r.base_seed, self.results.pop(index))
 

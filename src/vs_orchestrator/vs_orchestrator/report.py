@@ -66,7 +66,7 @@ def write_tables(out: Path, results: pd.DataFrame) -> pd.DataFrame:
 
 
 def ablate(out: Path, cfg: SweepConfig, findings: list[claims.Finding], *, workers=None, scheduler=None,
-                  progress=None, log: Callable[[str], None] = print) -> None:
+           progress=None, log: Callable[[str], None] = print) -> None:
     """Run every ablation of ``cfg`` on the cells of the failing claims into ``out/ablations/<name>``."""
     pairs = failing_pairs(cfg, findings)
     for a in cfg.ablations:
@@ -87,8 +87,8 @@ def ablate(out: Path, cfg: SweepConfig, findings: list[claims.Finding], *, worke
             run = sweep.run_sweep(acfg, where, restart=True, **kw)
         write_tables(where, run.results)
         (where / "config.yaml").write_text(yaml.safe_dump(acfg.to_dict(), sort_keys=False))
-        info = {"name": a.name, "description": a.describe(cfg.scene), "change": a.change(cfg.scene) or a.describe(cfg.scene),
-                "pairs": [list(p) for p in pairs],
+        info = {"name": a.name, "description": a.describe(cfg.scene),
+                "change": a.change(cfg.scene) or a.describe(cfg.scene), "pairs": [list(p) for p in pairs],
                 "episodes": len(episodes)}
         (where / ABLATION_INFO).write_text(json.dumps(info, indent=2) + "\n")
 
@@ -100,7 +100,8 @@ def write_uniform_gains(out: Path, where: Path, methods) -> str:
     table = {m: {d: float(np.median([calibrated[m][k] for k in DOFS])) for d in DOFS} for m in methods}
     path = where / "gains.yaml"
     path.write_text("# Uniform gains for an ablation, written by vs_orchestrator.report: per method, the median of\n"
-                    "# its six calibrated gains (the sweep's gains.yaml) on every DOF.\n" + yaml.safe_dump(table, sort_keys=False))
+                    "# its six calibrated gains (the sweep's gains.yaml) on every DOF.\n"
+                    + yaml.safe_dump(table, sort_keys=False))
     return str(path)
 
 
@@ -114,8 +115,9 @@ def load_ablations(out: Path, cfg: SweepConfig, failing: list[claims.Finding]) -
         info = json.loads((where / ABLATION_INFO).read_text())
         cells = tables.cell_table(tables.read_results(where))
         evaluated = claims.evaluate(cells, [f.claim for f in failing])
-        found.append(AblationResult(a.name, info["description"], info["change"], tuple(tuple(p) for p in info["pairs"]),
-                                    info["episodes"], {f.claim.id: f for f in evaluated}))
+        found.append(AblationResult(a.name, info["description"], info["change"],
+                                    tuple(tuple(p) for p in info["pairs"]), info["episodes"],
+                                    {f.claim.id: f for f in evaluated}))
     return found
 
 
@@ -334,10 +336,10 @@ def compose(out: Path, cfg: SweepConfig, results: pd.DataFrame, findings, ablati
     trajectories = [f for figs, job in rendered for f in figs if job[0] == "trajectory"]
     stamp = time.strftime("%Y-%m-%d %H:%M:%S %z")
     head = [Heading(1, f"Reproduction report: {cfg.name}"),
-            Para(f"Gans, Hutchinson, Corke, 'Performance Tests of Partitioned Approaches to Visual Servo Control', "
+            Para("Gans, Hutchinson, Corke, 'Performance Tests of Partitioned Approaches to Visual Servo Control', "
                  f"section 7, held against our data. Generated {stamp} by `vs-orchestrate report` from the results "
                  f"in this directory; do not edit, rebuild with `vs-orchestrate report {out}`. "
-                 f"Also as [report.html](report.html).")]
+                 "Also as [report.html](report.html).")]
     blocks = head + _setup(out, cfg, results) + _claims_blocks(findings, ablations)
     blocks += _ablation_blocks(cfg, findings, ablations) + _overview(results)
     blocks += [Heading(2, "Figures of the paper"),

@@ -44,8 +44,8 @@ PARTS = "parts"
 PLAN = "plan.json"
 RUNS = "runs.jsonl"
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-MIN_CHUNK, MAX_CHUNK = 256, 8192
-CHUNKS_PER_WORKER = 8
+MIN_CHUNK, MAX_CHUNK = 2048, 8192
+CHUNKS_PER_WORKER = 4
 
 
 class SweepInterrupted(KeyboardInterrupt):
@@ -95,7 +95,9 @@ def run_job(job: Job) -> tuple[tuple[int, ...], list[dict]]:
 
 
 def default_chunk_size(n_episodes: int, workers: int) -> int:
-    """Large chunks for batch efficiency, enough of them to keep every worker busy to the end."""
+    """Large chunks for batch efficiency, enough of them to keep every worker busy to the end. A chunk
+    costs about its longest episode's steps times the engine's per-step overhead plus its episode-steps,
+    so small chunks of long (noisy, 300-iteration) episodes are dominated by the overhead."""
     size = -(-n_episodes // max(1, workers * CHUNKS_PER_WORKER))
     return int(min(MAX_CHUNK, max(MIN_CHUNK, size)))
 

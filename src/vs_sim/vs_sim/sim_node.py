@@ -27,13 +27,14 @@ from vs_core.halt import HaltCriteria
 from vs_core.noise import standard_normal
 from vs_core.scene import DEPTH_MODES, Scene, camera_points
 from vs_core.tasks import get_task, start_pose
-from vs_graph import contract
-from vs_graph.convert import Intrinsics, fill_points, fill_pose, period_ns, stamp_ns, to_stamp, twist_array
+from vs_graph import contract, wire
+from vs_graph.convert import Intrinsics, fill_points, period_ns, quaternion_from_matrix, to_stamp
 from vs_graph.params import declare, load_spec
 from vs_graph.runtime import run_node
 
 SPECS = load_spec("vs_sim", "parameters.yaml")
 RUNNING = "running"
+MAX_TIMINGS = 100_000
 CRITERIA_FIELDS = ("success_px", "steady_iterations", "steady_px", "retreat_m", "fov_px")
 
 
@@ -65,6 +66,11 @@ class Episode:
     progressed: bool = False
     messages: list = field(default_factory=list)
     published_at: float = 0.0
+    twist_at: float = 0.0
+    progress_at: float = 0.0
+    next_noise: tuple | None = None
+    timings: list = field(default_factory=list)
+    """Per lockstep step (s): measurement published -> its twist, -> its progress, both -> next published."""
     running: bool = True
     stop_reason: str = ""
 
@@ -94,8 +100,9 @@ class SimNode(Node):
         goal_pub = self.create_publisher(FeaturePoints, contract.GOAL_FEATURES, contract.LATCHED)
         info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.LATCHED)
         self._clock_pub = self.create_publisher(Clock, contract.CLOCK, contract.STREAM) if self.lockstep else None
-        self._twist_sub = self.create_subscription(TwistStamped, contract.CMD_TWIST, self._on_twist, contract.STREAM)
-        self.create_subscription(EpisodeProgress, contract.EPISODE_PROGRESS, self._on_progress, contract.STREAM)
+        self._twist_sub = self.create_subscription(TwistStamped, contract.CMD_TWIST, self._on_twist, contract.STREAM,
+                                                   raw=True)
+        self.create_subscription(EpisodeProgress, contract.EPISODE_PROGRESS, self._on_progress, contract.STREAM, raw=True)
         self.create_service(StartEpisode, contract.START_EPISODE, self._on_start)
         self.create_service(Trigger, contract.STOP_EPISODE, self._on_stop)
 
@@ -159,6 +166,11 @@ class SimNode(Node):
         ep = self.episode
         if ep is not None and ep.running:
             ep.running, ep.stop_reason = False, reason
+            if ep.timings:
+                t = np.median(np.array(ep.timings), axis=0) * 1e3
+                self.get_logger().info(
+                    f"episode {ep.info.episode} stopped ({reason}) at measurement {ep.k}; median per step: twist after "
+                    f"{t[0]:.3f} ms, progress after {t[1]:.3f} ms, next measurement {t[2]:.3f} ms later")
 
     # --- measurements -----------------------------------------------------------------------------
 
@@ -168,23 +180,28 @@ class SimNode(Node):
         X_c = camera_points(ep.T, self.scene.target_points)
         f_true = project(X_c, self.scene.focal_px)
         z_true = X_c[..., 2]
-        n_points = X_c.shape[-2]
-        f_meas = f_true + ep.noise_px[:, None, None] * standard_normal(ep.seeds, ep.k, (n_points, 2))
+        f_meas = f_true + self._noise(ep, ep.k)
         ep.stamp, ep.twist, ep.progressed = stamp, None, False
-        header_stamp = to_stamp(stamp)
-        messages = []
-        for pub, f in ((self._features_pub, f_meas), (self._true_pub, f_true)):
-            msg = FeaturePoints(episode=ep.info.episode, iteration=ep.k)
-            msg.header.stamp, msg.header.frame_id = header_stamp, self.cfg["camera_frame"]
-            messages.append((pub, fill_points(msg, *self.camera.from_core(f[0]), z_true[0])))
+        frame, episode = self.cfg["camera_frame"], ep.info.episode
+        messages = [(pub, wire.encode_features(stamp, frame, episode, ep.k, *self.camera.from_core(f[0]), z_true[0]))
+                    for pub, f in ((self._features_pub, f_meas), (self._true_pub, f_true))]
         if self.lockstep:  # after the features, so that the controller starts at once (it stamps with theirs)
             self._clock_ns = stamp
-            messages.insert(1, (self._clock_pub, Clock(clock=header_stamp)))
-        pose = PoseStamped()
-        pose.header.stamp, pose.header.frame_id = header_stamp, self.cfg["world_frame"]
-        messages.append((self._pose_pub, fill_pose(pose, ep.T[0])))
+            messages.insert(1, (self._clock_pub, wire.encode_clock(stamp)))
+        T = ep.T[0]
+        messages.append((self._pose_pub, wire.encode_pose(stamp, self.cfg["world_frame"], T[:3, 3].tolist(),
+                                                          quaternion_from_matrix(T[:3, :3]))))
         ep.messages = messages
         self._send(ep)
+        if self.lockstep:  # the next draw does not depend on the twist: take it while the controller works
+            ep.next_noise = (ep.k + 1, self._noise(ep, ep.k + 1))
+
+    def _noise(self, ep: Episode, k: int) -> np.ndarray:
+        """Pixel noise (1, N, 2) of measurement k: noise_px times the stream's draws (vs_core.engine's order)."""
+        if ep.next_noise is not None and ep.next_noise[0] == k:
+            return ep.next_noise[1]
+        n_points = self.scene.target_points.shape[0]
+        return ep.noise_px[:, None, None] * standard_normal(ep.seeds, k, (n_points, 2))
 
     def _send(self, ep: Episode) -> None:
         for pub, msg in ep.messages:
@@ -200,12 +217,18 @@ class SimNode(Node):
         ep.T = ep.T @ se3_exp(twist[None] * self.dt)
         ep.k += 1
         stamp = ep.stamp + self.dt_ns if self.lockstep else self.get_clock().now().nanoseconds
-        self._publish_measurement(stamp)
+        if self.lockstep:
+            ready, sent = max(ep.twist_at, ep.progress_at), ep.published_at
+            self._publish_measurement(stamp)
+            if len(ep.timings) < MAX_TIMINGS:
+                ep.timings.append((ep.twist_at - sent, max(ep.progress_at - sent, 0.0), ep.published_at - ready))
+        else:
+            self._publish_measurement(stamp)
 
     # --- lockstep -----------------------------------------------------------------------------------
 
-    def _on_twist(self, msg: TwistStamped) -> None:
-        twist = twist_array(msg.twist)
+    def _on_twist(self, data: bytes) -> None:
+        stamp, _, twist = wire.decode_twist_stamped(data)
         if not np.all(np.isfinite(twist)):
             self.get_logger().error("non-finite twist ignored", throttle_duration_sec=1.0)
             return
@@ -213,19 +236,22 @@ class SimNode(Node):
             self._latest_twist = (time.monotonic(), twist)
             return
         ep = self.episode
-        if ep is None or not ep.running or ep.twist is not None or stamp_ns(msg.header.stamp) != ep.stamp:
+        if ep is None or not ep.running or ep.twist is not None or stamp != ep.stamp:
             return  # not the answer to the pending measurement (late, resent or of another episode)
         ep.twist = twist
+        ep.twist_at = time.monotonic()
         self._step_if_ready(ep)
 
-    def _on_progress(self, msg: EpisodeProgress) -> None:
+    def _on_progress(self, data: bytes) -> None:
+        _, episode, iteration, halt_reason, _ = wire.decode_progress(data)
         ep = self.episode
-        if ep is None or not ep.running or msg.episode != ep.info.episode:
+        if ep is None or not ep.running or episode != ep.info.episode:
             return
-        if msg.halt_reason != RUNNING:
-            self._stop(msg.halt_reason)
-        elif self.lockstep and msg.iteration == ep.k:
+        if halt_reason != RUNNING:
+            self._stop(halt_reason)
+        elif self.lockstep and iteration == ep.k:
             ep.progressed = True
+            ep.progress_at = time.monotonic()
             self._step_if_ready(ep)
 
     def _step_if_ready(self, ep: Episode) -> None:
