@@ -7,6 +7,8 @@ bit, and it is several times faster than LAPACK called once per small matrix.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 RCOND = 1e-10
@@ -35,26 +37,52 @@ def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = RCOND) -> tuple[np.ndarra
     At = np.moveaxis(np.broadcast_to(A, batch + (m, n)).reshape(-1, m, n), 0, -1).copy()
     bt = np.moveaxis(np.broadcast_to(b if multi else b[..., None, :], batch + (n_rhs, m)).reshape(-1, n_rhs, m), 0, -1).copy()  # (k, m, B)
     bt = np.swapaxes(bt, 0, 1)  # (m, k, B)
-    M = [[None] * n for _ in range(n)]
-    for i in range(n):
-        for j in range(i + 1):
-            M[i][j] = _dot(At[:, i], At[:, j])
-    y = [_dot(At[:, i], bt) for i in range(n)]
-    scale = np.max(np.stack([M[i][i] for i in range(n)]), axis=0)
-    ok = np.isfinite(scale) & (scale > 0) & np.all(np.isfinite(np.stack(y)), axis=(0, 1))
-    floor = rcond * np.where(ok, scale, 1.0)
+    if At.shape[-1] == 1:
+        # One episode (a node's call): the same operations in the same order on Python floats,
+        # bit-identical to the vector path and ~20x faster than numpy on length-1 arrays.
+        cols = At[..., 0].T.tolist()
+        rhs = bt[..., 0].T.tolist()
+        M = [[_dot(cols[i], cols[j]) if j <= i else None for j in range(n)] for i in range(n)]
+        ys = [[_dot(cols[i], r) for i in range(n)] for r in rhs]
+        scale = max(M[i][i] for i in range(n))
+        ok = all(math.isfinite(M[i][i]) for i in range(n)) and scale > 0 and all(math.isfinite(v) for y in ys for v in y)
+        L, ok = _cholesky(M, ok, rcond * (scale if ok else 1.0), lambda c, a, b: a if c else b, math.sqrt)
+        x = np.array([_substitute(L, y) for y in ys]).T[:, :, None]  # (n, k, 1)
+        ok = np.array([ok])
+    else:
+        M = [[_dot(At[:, i], At[:, j]) if j <= i else None for j in range(n)] for i in range(n)]
+        y = [_dot(At[:, i], bt) for i in range(n)]
+        scale = np.max(np.stack([M[i][i] for i in range(n)]), axis=0)
+        ok = np.isfinite(scale) & (scale > 0) & np.all(np.isfinite(np.stack(y)), axis=(0, 1))
+        L, ok = _cholesky(M, ok, rcond * np.where(ok, scale, 1.0), np.where, np.sqrt)
+        x = np.stack(_substitute(L, y))
+    x = np.where(ok, x, 0.0)  # (n, k, B)
+    x = np.moveaxis(x, (0, 1), (-1, -2)).reshape(batch + (n_rhs, n))
+    return (x if multi else x[..., 0, :]), ok.reshape(batch)
+
+
+def _cholesky(M, ok, floor, where, sqrt):
+    """Lower factor L (nested lists) of M (lower triangle as nested lists, entries (B,) arrays or
+    floats); ``ok`` cleared where a pivot falls below ``floor``."""
+    n = len(M)
     L = [[None] * n for _ in range(n)]
     for j in range(n):
         d = M[j][j]
         for k in range(j):
             d = d - L[j][k] * L[j][k]
-        ok &= d > floor
-        L[j][j] = np.sqrt(np.where(ok, d, 1.0))
+        ok = ok & (d > floor)
+        L[j][j] = sqrt(where(ok, d, 1.0))
         for i in range(j + 1, n):
             s = M[i][j]
             for k in range(j):
                 s = s - L[i][k] * L[j][k]
             L[i][j] = s / L[j][j]
+    return L, ok
+
+
+def _substitute(L, y):
+    """x with L L^T x = y, by forward then back substitution (entries arrays or floats)."""
+    n = len(L)
     z = [None] * n
     for i in range(n):
         s = y[i]
@@ -67,15 +95,13 @@ def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = RCOND) -> tuple[np.ndarra
         for k in range(i + 1, n):
             s = s - L[k][i] * x[k]
         x[i] = s / L[i][i]
-    x = np.where(ok, np.stack(x), 0.0)  # (n, k, B)
-    x = np.moveaxis(x, (0, 1), (-1, -2)).reshape(batch + (n_rhs, n))
-    return (x if multi else x[..., 0, :]), ok.reshape(batch)
+    return x
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Sum over the first axis of a * b, in a fixed sequential order (np.sum's pairwise
     order depends on the memory layout, hence on the batch size)."""
     s = a[0] * b[0]
-    for k in range(1, a.shape[0]):
+    for k in range(1, len(a)):
         s = s + a[k] * b[k]
     return s
