@@ -23,7 +23,7 @@ import yaml
 
 from vs_core.control import LAWS
 from vs_core.halt import HaltCriteria
-from vs_metrics import replay
+import bag_oracle as replay
 from vs_metrics.bag import bag_name
 from vs_orchestrator import batch, graph
 from vs_orchestrator.config import Episode

@@ -1,4 +1,5 @@
-"""Recompute an episode's halt and metrics from its bag, with the metrics node's code.
+"""Test oracle: an episode's halt and metrics recomputed from its bag read with rosbags (independent of
+vs-bag's own reader), fed to the metrics node's code (vs_metrics.episode.EpisodeMetrics).
 
 The measurements recorded in a bag (features, features_true, camera_pose, the controller's status)
 are fed to ``EpisodeMetrics`` in order, as the metrics node fed them live; the recomputed row must
