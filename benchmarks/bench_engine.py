@@ -53,13 +53,15 @@ def per_episode_loop(starts, seeds, noise, g):
             T = T @ se3_exp(twist)
 
 
-def measure(fn, repeats: int) -> float:
-    best = np.inf
+def measure(fn, repeats: int) -> tuple[float, float]:
+    """Best (wall, CPU) seconds over ``repeats`` runs. On a shared machine the CPU time of this
+    single-threaded process is the figure that speaks for one core."""
+    wall, cpu = np.inf, np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    return wall, cpu
 
 
 def main() -> None:
@@ -71,18 +73,18 @@ def main() -> None:
     sizes = (1, 64, 1024) if args.quick else (1, 64, 1024, 8192)
     print(f"{STEPS} steps per episode, one thread (OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']})")
     loop_starts, loop_seeds, loop_noise = workload(16)
-    loop_s = measure(lambda: per_episode_loop(loop_starts, loop_seeds, loop_noise, g), 1 if args.quick else 3)
-    loop_rate = 16 * STEPS / loop_s
-    print(f"{'engine':<22} {'method':<6} {'batch':>6} {'episode-steps/s':>16} {'vs loop':>8}")
-    print(f"{'per-episode loop':<22} {'ibvs':<6} {1:>6} {loop_rate:>16,.0f} {1.0:>7.1f}x")
+    loop_wall, loop_cpu = measure(lambda: per_episode_loop(loop_starts, loop_seeds, loop_noise, g), 1 if args.quick else 3)
+    loop_rate = 16 * STEPS / loop_cpu
+    print(f"{'engine':<22} {'method':<6} {'batch':>6} {'steps/CPU-s':>12} {'steps/wall-s':>13} {'vs loop (CPU)':>14}")
+    print(f"{'per-episode loop':<22} {'ibvs':<6} {1:>6} {loop_rate:>12,.0f} {16 * STEPS / loop_wall:>13,.0f} {1.0:>13.1f}x")
     for method in args.methods:
         law = make_law(method, engine.scene_goal(SCENE), gains.load_gains(method))
         for B in sizes if method == "ibvs" else (1, sizes[-1]):
             starts, seeds, noise = workload(B, method)
             repeats = 1 if args.quick else max(1, min(3, 8192 // B))
-            dt = measure(lambda: engine.run(law, starts, seeds, noise, "true", SCENE, CRITERIA), repeats)
-            rate = B * STEPS / dt
-            print(f"{'batch engine':<22} {method:<6} {B:>6} {rate:>16,.0f} {rate / loop_rate:>7.1f}x")
+            wall, cpu = measure(lambda: engine.run(law, starts, seeds, noise, "true", SCENE, CRITERIA), repeats)
+            rate = B * STEPS / cpu
+            print(f"{'batch engine':<22} {method:<6} {B:>6} {rate:>12,.0f} {B * STEPS / wall:>13,.0f} {rate / loop_rate:>13.1f}x")
 
 
 if __name__ == "__main__":
