@@ -20,7 +20,8 @@ from vs_core.scene import Scene
 from vs_orchestrator import bag_cli, bagtools
 from vs_orchestrator.bagread import ALL, BagError, BagReader, find_bags
 from vs_orchestrator.bagsteps import EpisodeStream, Steps
-from vs_orchestrator.bagsynth import CAMERA_TOPICS, Camera, SynthWriter, typestore, write_stream
+from vs_graph.convert import Intrinsics
+from vs_orchestrator.bagsynth import CAMERA_TOPICS, SynthWriter, typestore, write_stream
 from vs_orchestrator.cdr import Program
 from vs_orchestrator.config import Episode
 
@@ -375,7 +376,7 @@ def test_a_camera_pipeline_bag_without_simulator_truth(tmp_path, capsys, ros_dom
     """features, goal_features, camera_info and cmd_twist only, in raw image coordinates of a camera
     with its principal point off centre: every command reads it; metrics says what it cannot check."""
     path = tmp_path / "camera"
-    with SynthWriter(path, topics=CAMERA_TOPICS, camera=Camera(780.0, 760.0, 320.5, 240.25)) as w:
+    with SynthWriter(path, topics=CAMERA_TOPICS, camera=Intrinsics(780.0, 760.0, 320.5, 240.25)) as w:
         rows = w.write_group(EPISODES[:1])
     code, out, err = cli(capsys, "info", "--json", path)
     assert code == 0, err

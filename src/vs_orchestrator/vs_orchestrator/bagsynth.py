@@ -11,7 +11,6 @@ message definitions are the installed vs_interfaces ones (rosidl's ``.msg`` file
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +18,9 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from vs_core.engine import METRICS, scene_goal
-from vs_core.halt import Halt, HaltCriteria
-from vs_core.scene import Scene
-from vs_graph.convert import NS_PER_S, period_ns, quaternion_from_matrix
+from vs_core.halt import LAW_FAILURE_HALT, Halt, HaltCriteria, mean_point_error
+from vs_core.scene import Scene, camera_points
+from vs_graph.convert import NS_PER_S, Intrinsics, period_ns, quaternion_from_matrix
 from vs_orchestrator import batch
 from vs_orchestrator.config import Episode
 
@@ -68,25 +67,11 @@ def typestore():
     return store
 
 
-@dataclass(frozen=True)
-class Camera:
-    """Intrinsics written to camera_info; features are written in these image coordinates."""
-
-    fx: float
-    fy: float
-    cx: float = 0.0
-    cy: float = 0.0
-
-    def image(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Core features (..., N, 2) -> image x, y (..., N)."""
-        return f[..., 0] + self.cx, f[..., 1] * (self.fy / self.fx) + self.cy
-
-
 class SynthWriter:
     """Writes episodes into one bag at ``path`` (a rosbag2 directory that must not exist yet)."""
 
     def __init__(self, path: Path | str, topics=ALL_TOPICS, namespace: str = "", rate_hz: float = 30.0,
-                 camera: Camera | None = None, scene: Scene = Scene(), status_node: str = "pcsh_node",
+                 camera: Intrinsics | None = None, scene: Scene = Scene(), status_node: str = "pcsh_node",
                  compression: str = "none"):
         """``compression``: rosbag2's mode, "none", "storage" (zstd chunks inside the MCAP), "file"
         (the whole .mcap zstd-compressed) or "message" (each message zstd-compressed)."""
@@ -95,7 +80,7 @@ class SynthWriter:
         self.rate_hz = rate_hz
         self.dt_ns = period_ns(rate_hz)
         self.scene = scene
-        self.camera = camera or Camera(scene.focal_px, scene.focal_px)
+        self.camera = camera or Intrinsics(scene.focal_px, scene.focal_px)
         self.writer = Writer(Path(path), version=9, storage_plugin=StoragePlugin.MCAP)
         if compression != "none":
             self.writer.set_compression(CompressionMode[compression.upper()], CompressionFormat.ZSTD)
@@ -127,7 +112,7 @@ class SynthWriter:
         return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id=frame)
 
     def _points(self, stamp_ns: int, episode: int, k: int, f: np.ndarray, z: np.ndarray):
-        x, y = self.camera.image(f)
+        x, y = self.camera.from_core(f)
         return self.T[TYPES["features"]](header=self._header(stamp_ns, "camera_optical_frame"), episode=episode,
                                          iteration=k, u=np.ascontiguousarray(x, float), v=np.ascontiguousarray(y, float),
                                          depth=np.ascontiguousarray(z, float))
@@ -173,13 +158,12 @@ class SynthWriter:
         self._write("camera_info", t0, ci)
         X_w = self.scene.target_points
         halt = Halt(int(results.halt[j]))
-        law_failed = halt in (Halt.SINGULAR_JACOBIAN, Halt.HOMOGRAPHY_FAILED, Halt.NO_VALID_DECOMPOSITION)
+        law_failed = halt in LAW_FAILURE_HALT.values()
         for k in range(K + 1):
             stamp = t0 + k * self.dt_ns
             T_wc = tr.poses[k, j]
             R, t = T_wc[:3, :3], T_wc[:3, 3]
-            z = (X_w - t) @ R  # camera-frame points, rows: R^T (X - t)
-            depth = z[:, 2]
+            depth = camera_points(T_wc, X_w)[:, 2]
             self._write("features", stamp, self._points(stamp, e, k, tr.features_measured[k, j], depth))
             self._write("features_true", stamp, self._points(stamp, e, k, tr.features_true[k, j], depth))
             q = quaternion_from_matrix(R)
@@ -187,7 +171,7 @@ class SynthWriter:
                 position=T["geometry_msgs/msg/Point"](x=t[0], y=t[1], z=t[2]),
                 orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])))
             self._write("camera_pose", stamp, pose)
-            err = float(np.mean(np.linalg.norm(tr.features_measured[k, j] - goal.features, axis=-1)))
+            err = float(mean_point_error(tr.features_measured[k, j], goal.features))
             twist = tr.twists[k, j] * self.rate_hz
             last = k == K
             code, law_status = 0, 0
@@ -195,8 +179,7 @@ class SynthWriter:
                 twist = np.zeros(6)
                 code = 1 if halt == Halt.SUCCESS else 0
             if last and law_failed:
-                code, law_status = 30, {Halt.SINGULAR_JACOBIAN: 1, Halt.HOMOGRAPHY_FAILED: 2,
-                                        Halt.NO_VALID_DECOMPOSITION: 3}[halt]
+                code, law_status = 30, int({h: s for s, h in LAW_FAILURE_HALT.items()}[halt])
             status = T[TYPES["status"]](header=self._header(stamp, "camera_optical_frame"), code=code,
                                         law_status=law_status, method=ep.method, episode=e, iteration=k,
                                         error_px=err, message="")
@@ -242,7 +225,7 @@ def write_stream(path: Path | str, episodes: int, steps: int, rate_hz: float = 3
     conn = {t: writer.add_connection(f"/pcsh_node/status" if t == "status" else f"/{t}", TYPES[t], typestore=store)
             for t in ALL_TOPICS}
     synth = SynthWriter.__new__(SynthWriter)  # only for its message builders
-    synth.T, synth.camera = T, Camera(780.0, 780.0)
+    synth.T, synth.camera = T, Intrinsics(780.0, 780.0)
     fielddefs = dict(jazzy_fielddefs())
     fielddefs.update({name: store.fielddefs[name] for name in set(TYPES.values())})
 
@@ -315,7 +298,7 @@ def write_stream(path: Path | str, episodes: int, steps: int, rate_hz: float = 3
         writer.write(conn["episode"], int(stamps[0]), store.serialize_cdr(info, TYPES["episode"]))
         goal_msg = synth._points(int(stamps[0]), e, 0, goal.features, goal.depths)
         writer.write(conn["goal_features"], int(stamps[0]), store.serialize_cdr(goal_msg, TYPES["goal_features"]))
-        ci = Camera(780.0, 780.0)
+        ci = Intrinsics(780.0, 780.0)
         cam = T["sensor_msgs/msg/CameraInfo"](
             header=synth._header(int(stamps[0]), "camera_optical_frame"), height=0, width=0,
             distortion_model="plumb_bob", d=np.zeros(5), k=np.array([ci.fx, 0, 0, 0, ci.fy, 0, 0, 0, 1], float),
