@@ -17,6 +17,7 @@ import pytest
 
 from ros_helpers import Stepper, private_context
 
+SERVICES = {"/start_episode": ["vs_interfaces/srv/StartEpisode"], "/abort_episode": ["std_srvs/srv/Trigger"]}
 EXECUTABLES = {
     ("vs_controllers", "ibvs_node"): "/ibvs_node/status",
     ("vs_controllers", "vs25d_node"): "/vs25d_node/status",
@@ -63,15 +64,17 @@ def test_installed_executables_bring_their_nodes_up_and_stop_on_sigint(ros_domai
             def all_up():
                 names = set(probe.get_node_names())
                 topics = dict(probe.get_topic_names_and_types())
-                return set(procs) <= names and all(t in topics for t in EXECUTABLES.values())
+                services = dict(probe.get_service_names_and_types())
+                return (set(procs) <= names and all(t in topics for t in EXECUTABLES.values())
+                        and all(s in services for s in SERVICES))
 
+            # Discovery announces nodes, topics and services separately: wait for all of them.
             try:
-                step.until(all_up, timeout=60, what="every node and topic on the graph")
+                step.until(all_up, timeout=60, what="every node, topic and service on the graph")
                 topics = dict(probe.get_topic_names_and_types())
                 assert topics["/pcsh_node/status"] == ["vs_interfaces/msg/ControllerStatus"]
                 services = dict(probe.get_service_names_and_types())
-                assert services["/start_episode"] == ["vs_interfaces/srv/StartEpisode"]
-                assert services["/abort_episode"] == ["std_srvs/srv/Trigger"]
+                assert {name: services[name] for name in SERVICES} == SERVICES
                 # The sim's latched goal and camera info reach the controller: it reports ready.
                 step.until(lambda: statuses and statuses[-1].code == ControllerStatus.WAITING_FOR_FEATURES,
                            timeout=30, what="pcsh_node ready status")
