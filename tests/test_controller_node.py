@@ -179,6 +179,25 @@ def test_resent_measurement_is_answered_again_without_stepping_the_law(harness):
     assert s1.code == s2.code == ControllerStatus.OK and len(h.twists) == 2
 
 
+def test_an_older_resent_measurement_is_answered_from_the_cache(harness):
+    """A lockstep sim with metrics_lag resends the measurements its metrics node has not judged yet,
+    older ones included: each gets its first answer again; the law steps only on new measurements."""
+    h = harness(method="kd", depth_mode="goal")  # a law with state (the homography's solution choice)
+    f, z = start_features()
+    shifted = f + 3.0
+    answers = [h.send_core(g, z, iteration=k, stamp=T0_NS + k) for k, g in enumerate((f, shifted, f))]
+    again = [h.send_core(g, z, iteration=k, stamp=T0_NS + k) for k, g in ((0, f), (1, shifted))]
+    for (twist, status), (twist2, status2) in zip(answers, again):
+        np.testing.assert_array_equal(twist, twist2)
+        assert status.iteration == status2.iteration and status2.code == ControllerStatus.OK
+    # The law state is what three new measurements made it: a fourth gives the answer of a fresh node.
+    fresh = harness(method="kd", depth_mode="goal")
+    for k, g in enumerate((f, shifted, f)):
+        fresh.send_core(g, z, iteration=k, stamp=T0_NS + k)
+    np.testing.assert_array_equal(h.send_core(shifted, z, iteration=3, stamp=T0_NS + 3)[0],
+                                  fresh.send_core(shifted, z, iteration=3, stamp=T0_NS + 3)[0])
+
+
 # --- bad input: zero twist, a status, the node keeps running ---------------------------------------
 
 GOOD_F, GOOD_Z = start_features()

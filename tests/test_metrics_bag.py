@@ -183,7 +183,7 @@ def as_rclpy(rosbags_msg, msg_type):
 def test_a_law_failure_status_halts_the_episode(context, tmp_path):
     """A stand-in controller answers measurement 3 with LAW_FAILURE / NO_VALID_DECOMPOSITION."""
     g = Graph(context, tmp_path / "bags", controller=False)
-    twist_pub = g.probe.create_publisher(TwistStamped, contract.CMD_TWIST, contract.STREAM)
+    twist_pub = g.probe.create_publisher(TwistStamped, contract.CMD_TWIST, contract.COMMANDS)  # as vs_controllers publish
     status_pub = g.probe.create_publisher(ControllerStatus, "/controller/status", contract.STATUS_QOS)
 
     def answer(msg):

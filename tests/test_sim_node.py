@@ -174,6 +174,40 @@ def test_lockstep_waits_for_the_twist_and_the_progress_and_stops_at_a_halt(rig):
     assert r.sim.episode.stop_reason == "success"
 
 
+def test_with_metrics_lag_the_sim_runs_ahead_of_the_verdicts_by_at_most_the_lag(rig):
+    r = rig(lockstep=True, rate_hz=RATE, wait_for_metrics=True, metrics_lag=2, resend_period_s=30.0)
+    assert r.start_episode(episode=6).accepted
+    stamp0 = None
+    for k in range(3):  # twists only: measurements 1, 2 need no verdict (k - 2 < 0), 3 needs that of 0
+        r.wait_measurements(k + 1)
+        stamp0 = stamp0 or stamp_ns(r.got["features"][0].header.stamp)
+        r.answer(np.full(6, 1e-3), stamp0 + k * DT_NS)
+    r.wait_measurements(3)
+    r.step.spin_for(0.2)
+    assert [m.iteration for m in r.got["features"]] == [0, 1, 2]
+    r.progress(6, 0)
+    r.wait_measurements(4)
+    r.progress(6, 1, "steady")  # a halt verdict stops the sim even while it is ahead
+    r.answer(np.full(6, 1e-3), stamp0 + 3 * DT_NS)
+    r.step.spin_for(0.2)
+    assert len(r.got["features"]) == 4 and r.sim.episode.stop_reason == "steady"
+
+
+def test_with_metrics_lag_every_unjudged_measurement_is_resent(rig):
+    r = rig(lockstep=True, rate_hz=RATE, wait_for_metrics=True, metrics_lag=1, resend_period_s=0.2)
+    assert r.start_episode(episode=7).accepted
+    r.wait_measurements(1)
+    stamp0 = stamp_ns(r.got["features"][0].header.stamp)
+    r.answer(np.full(6, 1e-3), stamp0)
+    r.wait_measurements(2)
+    r.answer(np.full(6, 1e-3), stamp0 + DT_NS)  # measurement 2 waits for the verdict of 0, which never comes
+    r.step.until(lambda: len(r.got["features"]) >= 4, what="a resend")
+    assert [m.iteration for m in r.got["features"][:4]] == [0, 1, 0, 1]
+    assert r.got["features"][2].header.stamp == r.got["features"][0].header.stamp
+    r.progress(7, 0)
+    r.step.until(lambda: any(m.iteration == 2 for m in r.got["features"]), what="measurement 2")
+
+
 def test_lockstep_resends_a_measurement_nobody_answered(rig):
     r = rig(lockstep=True, rate_hz=RATE, resend_period_s=0.1)
     assert r.start_episode().accepted

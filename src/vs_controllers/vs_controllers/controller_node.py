@@ -38,6 +38,8 @@ ZERO = np.zeros(6)
 _UNSET = object()  # the law state before the first step of an episode
 WATCHDOG_MAX_PERIOD_S = 0.1
 LATENCY_SAMPLES = 100_000
+ANSWERS_KEPT = 16
+"""Answers kept for resent measurements (a lockstep sim resends the few its metrics node may have missed)."""
 
 
 def node_name(method: str) -> str:
@@ -83,8 +85,8 @@ class ControllerNode(Node):
         self._state = _UNSET
         self._z_initial: np.ndarray | None = None
         self._halted = False
-        self._last_key = None
-        self._last_out = None
+        self._answers: collections.OrderedDict = collections.OrderedDict()
+        """(episode, iteration, stamp) -> (twist, status) bytes of the last ANSWERS_KEPT measurements."""
         self._last_receive_ns: int | None = None
         self._last_ids = (0, 0)
         self._stale_reported = False
@@ -157,16 +159,18 @@ class ControllerNode(Node):
             return
         stamp = msg.stamp
         key = (msg.episode, msg.iteration, stamp)
-        if key == self._last_key:  # a resent measurement: answer it again, never step the law twice
-            for pub, out in zip((self._twist_pub, self._status_pub), self._last_out):
+        answer = self._answers.get(key)
+        if answer is not None:  # a resent measurement: answer it again, never step the law twice
+            for pub, out in zip((self._twist_pub, self._status_pub), answer):
                 pub.publish(out)
             return
         if msg.episode != self._episode:
             self._reset(msg.episode)
         self._last_ids = (msg.episode, msg.iteration)
-        self._last_key = key
-        self._last_out = self._publish(stamp, msg.episode, msg.iteration, *self._step(msg, stamp, now_ns),
-                                       received=received)
+        self._answers[key] = self._publish(stamp, msg.episode, msg.iteration, *self._step(msg, stamp, now_ns),
+                                           received=received)
+        if len(self._answers) > ANSWERS_KEPT:
+            self._answers.popitem(last=False)
 
     def _reset(self, episode: int) -> None:
         self._episode = episode

@@ -70,9 +70,10 @@ STATUS_QOS = QoSProfile(
 
 COMMANDS = STATUS_QOS
 """Controller twists: reliable and transient local, keep last 10. The simulator (and moveit_servo)
-subscribe volatile and get only new twists; the metrics node also subscribes transient local, so a
-subscription matched late (a controller started just before an episode) still gets the twists
-published before the match: without that the episode stalled, waiting for a twist it never got."""
+subscribe volatile and get only new twists; the metrics node subscribes transient local (parameter
+twist_durability), so a subscription matched late (a controller started just before an episode) still
+gets the twists published before the match: a volatile one stalled such an episode, waiting for a
+twist it never got."""
 
 RESULTS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

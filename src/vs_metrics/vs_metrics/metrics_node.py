@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
@@ -85,21 +86,19 @@ class MetricsNode(Node):
             "camera_info": self.create_subscription(CameraInfo, contract.CAMERA_INFO, self._on_camera_info,
                                                     contract.LATCHED),
         }
+        twist_qos = contract.COMMANDS if cfg["twist_durability"] == "transient_local" else contract.STREAM
         raw = {
             "features": (FeaturePoints, contract.FEATURES, lambda d: self._on_points("features", d), contract.STREAM),
             "features_true": (FeaturePoints, contract.FEATURES_TRUE, lambda d: self._on_points("features_true", d),
                               contract.STREAM),
             "pose": (PoseStamped, contract.CAMERA_POSE, lambda d: self._on_stamped("pose", d), contract.STREAM),
-            "twist": (TwistStamped, contract.CMD_TWIST, lambda d: self._on_stamped("twist", d), contract.STREAM),
+            "twist": (TwistStamped, contract.CMD_TWIST, lambda d: self._on_stamped("twist", d), twist_qos),
             "status": (ControllerStatus, cfg["status_topic"], lambda d: self._on_stamped("status", d), contract.STATUS_QOS),
             "clock": (Clock, contract.CLOCK, lambda d: self._on_stamped("clock", d), contract.STREAM),
         }
         for kind, (msg_type, topic, callback, qos) in raw.items():
-            subs[kind] = self.create_subscription(msg_type, topic, callback, qos, raw=True)
-        # A second, transient-local subscription gets the twists a controller published before it was
-        # matched (the volatile one alone stalled such an episode); the first matches any publisher.
-        self._late_twists = self.create_subscription(TwistStamped, contract.CMD_TWIST,
-                                                     lambda d: self._on_stamped("twist", d), contract.COMMANDS, raw=True)
+            events = SubscriptionEventCallbacks(incompatible_qos=lambda info, kind=kind: self._on_incompatible(kind, info))
+            subs[kind] = self.create_subscription(msg_type, topic, callback, qos, raw=True, event_callbacks=events)
         self._topic = {kind: sub.topic_name for kind, sub in subs.items()}
         self._topic["progress"] = self._progress_pub.topic_name
         self._topic["result"] = self._result_pub.topic_name
@@ -107,6 +106,11 @@ class MetricsNode(Node):
         self.get_logger().info(f"up: bags {'in ' + str(self.bag_dir.resolve()) if cfg['record'] else 'off'}")
 
     # --- inputs -----------------------------------------------------------------------------------
+
+    def _on_incompatible(self, kind: str, info) -> None:
+        hint = " (a volatile twist publisher: set twist_durability:=volatile)" if kind == "twist" else ""
+        self.get_logger().error(f"{self._topic[kind]}: a publisher with incompatible QoS is not matched, last policy "
+                                f"{info.last_policy_kind.name}{hint}", throttle_duration_sec=5.0)
 
     def _on_episode(self, msg: EpisodeInfo) -> None:
         if msg.episode in self._finished or (self._record is not None and self._record.info.episode == msg.episode):

@@ -65,7 +65,9 @@ class GraphOptions:
     output, one file per process (None: a temporary directory); domains: ROS_DOMAIN_ID of each worker
     (None: claimed from SAFE_DOMAINS); episode_timeout_s: wall time of an episode before its nodes
     count as hung (None: 30 s + 50 ms per allowed iteration); max_deaths: consecutive node deaths
-    after which a worker gives up (its remaining episodes are reported node_died without running).
+    after which a worker gives up (its remaining episodes are reported node_died without running);
+    metrics_lag: how many measurements the metrics node's verdicts may trail the control loop
+    (sim_node's metrics_lag; 0 makes the sim wait for each verdict, never running past a halt).
     """
 
     workers: int = 1
@@ -76,6 +78,7 @@ class GraphOptions:
     episode_timeout_s: float | None = None
     max_deaths: int = 3
     resend_period_s: float = 0.25
+    metrics_lag: int = 1
     on_event: Callable[[int, str, dict], None] | None = field(default=None, compare=False)
     """Called from a worker thread as on_event(worker, event, details): events ``started`` (details:
     the NodeProcess objects by role), ``running`` (the simulator accepted episode ``index``),
@@ -282,7 +285,7 @@ class _Worker:
 
     def _start_sim(self) -> None:
         r = self.run
-        params = {"lockstep": True, "wait_for_metrics": True, "rate_hz": float(r.options.rate_hz),
+        params = {"lockstep": True, "wait_for_metrics": True, "metrics_lag": int(r.options.metrics_lag), "rate_hz": float(r.options.rate_hz),
                   "resend_period_s": float(r.options.resend_period_s), "focal_px": float(r.scene.focal_px),
                   "target_size_m": float(r.scene.target_size_m), "goal_depth_m": float(r.scene.goal_depth_m)}
         path = _params_file(self.log_dir / "sim.yaml", params)

@@ -20,8 +20,19 @@ wait_for_metrics:
   type: bool
   default: false
   description: >-
-    Lockstep only: also wait for the metrics node's episode_progress of measurement k before the next
-    step, and stop at the measurement it says the episode halts at (never runs past a halt).
+    Lockstep only: also wait for the metrics node's episode_progress (of measurement k - metrics_lag)
+    before the next step, and stop at the measurement it says the episode halts at.
+metrics_lag:
+  type: int
+  default: 0
+  unit: measurements
+  description: >-
+    Lockstep with wait_for_metrics only: how far the metrics node's verdicts may trail. Measurement
+    k + 1 is published once the twist of k and the progress of k - metrics_lag are in, so the metrics
+    node works on k while the controller works on k + 1. 0: never run past a halt; n: up to n
+    measurements after a halt are published, which are no part of the episode (the metrics node ends
+    it at the halt). At most 8 measurements are in flight (the streams keep the last 10).
+  validation: {ge: 0, le: 8}
 resend_period_s:
   type: double
   default: 0.5

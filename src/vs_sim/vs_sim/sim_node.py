@@ -9,6 +9,7 @@ docs/node-graph.md.
 
 from __future__ import annotations
 
+import collections
 import time
 from dataclasses import dataclass, field
 
@@ -63,8 +64,11 @@ class Episode:
     k: int = 0
     stamp: int = 0
     twist: np.ndarray | None = None
-    progressed: bool = False
+    verdict: int = -1
+    """The last measurement the metrics node said `running` of."""
     messages: list = field(default_factory=list)
+    recent: collections.deque = field(default_factory=collections.deque)
+    """(k, messages) of the measurements the metrics node may still need (lockstep), oldest first."""
     published_at: float = 0.0
     twist_at: float = 0.0
     progress_at: float = 0.0
@@ -86,6 +90,7 @@ class SimNode(Node):
         self.dt = 1.0 / self.rate_hz
         self.dt_ns = period_ns(self.rate_hz)
         self.lockstep = cfg["lockstep"]
+        self.metrics_lag = cfg["metrics_lag"] if cfg["wait_for_metrics"] else None
         self.camera = Intrinsics(self.scene.focal_px, self.scene.focal_px)
         self.episode: Episode | None = None
         self.resends = 0
@@ -145,7 +150,8 @@ class SimNode(Node):
         info.header.stamp = to_stamp(stamp0)
         self.episode = Episode(info=info, T=start_pose(request.task, np.array([value]), self.scene),
                                seeds=np.array([request.seed], dtype=np.uint64),
-                               noise_px=np.array([float(request.noise_px)]), stamp0=stamp0)
+                               noise_px=np.array([float(request.noise_px)]), stamp0=stamp0,
+                               recent=collections.deque(maxlen=(self.metrics_lag or 0) + 1))
         self._latest_twist = None
         self._episode_pub.publish(info)
         if self.lockstep:
@@ -181,7 +187,7 @@ class SimNode(Node):
         f_true = project(X_c, self.scene.focal_px)
         z_true = X_c[..., 2]
         f_meas = f_true + self._noise(ep, ep.k)
-        ep.stamp, ep.twist, ep.progressed = stamp, None, False
+        ep.stamp, ep.twist = stamp, None
         frame, episode = self.cfg["camera_frame"], ep.info.episode
         messages = [(pub, wire.encode_features(stamp, frame, episode, ep.k, *self.camera.from_core(f[0]), z_true[0]))
                     for pub, f in ((self._features_pub, f_meas), (self._true_pub, f_true))]
@@ -192,7 +198,8 @@ class SimNode(Node):
         messages.append((self._pose_pub, wire.encode_pose(stamp, self.cfg["world_frame"], T[:3, 3].tolist(),
                                                           quaternion_from_matrix(T[:3, :3]))))
         ep.messages = messages
-        self._send(ep)
+        ep.recent.append((ep.k, messages))
+        self._send(messages)
         if self.lockstep:  # the next draw does not depend on the twist: take it while the controller works
             ep.next_noise = (ep.k + 1, self._noise(ep, ep.k + 1))
 
@@ -203,10 +210,10 @@ class SimNode(Node):
         n_points = self.scene.target_points.shape[0]
         return ep.noise_px[:, None, None] * standard_normal(ep.seeds, k, (n_points, 2))
 
-    def _send(self, ep: Episode) -> None:
-        for pub, msg in ep.messages:
+    def _send(self, messages: list) -> None:
+        for pub, msg in messages:
             pub.publish(msg)
-        ep.published_at = time.monotonic()
+        self.episode.published_at = time.monotonic()
 
     def _advance(self, twist: np.ndarray) -> None:
         """Apply ``twist`` (6,) [m/s, rad/s] for one period, then take measurement k + 1."""
@@ -249,25 +256,33 @@ class SimNode(Node):
             return
         if halt_reason != RUNNING:
             self._stop(halt_reason)
-        elif self.lockstep and iteration == ep.k:
-            ep.progressed = True
+        elif self.lockstep and iteration > ep.verdict:
+            ep.verdict = iteration
             ep.progress_at = time.monotonic()
             self._step_if_ready(ep)
 
+    def _verdict_in(self, ep: Episode) -> bool:
+        """The metrics node's verdicts are recent enough for measurement k + 1 (or not awaited)."""
+        return self.metrics_lag is None or ep.verdict >= ep.k - self.metrics_lag
+
     def _step_if_ready(self, ep: Episode) -> None:
-        if ep.twist is not None and (ep.progressed or not self.cfg["wait_for_metrics"]):
+        if ep.twist is not None and self._verdict_in(ep):
             self._advance(ep.twist)
 
     def _resend_if_stuck(self) -> None:
         ep = self.episode
         if ep is not None and ep.running and time.monotonic() - ep.published_at > self.cfg["resend_period_s"]:
             self.resends += 1
-            missing = [what for what, here in (("twist", ep.twist is not None),
-                                               ("progress", ep.progressed or not self.cfg["wait_for_metrics"])) if not here]
-            self.get_logger().warning(f"episode {ep.info.episode}: measurement {ep.k} resent, no {' and no '.join(missing)} "
-                                      f"after {self.cfg['resend_period_s']:g} s (twist subscriptions matched: "
-                                      f"{self._twist_sub.get_publisher_count()})", throttle_duration_sec=5.0)
-            self._send(ep)
+            missing = [what for what, here in (("twist", ep.twist is not None), ("progress", self._verdict_in(ep))) if not here]
+            # Every measurement after the last verdict (the metrics node may have missed any of them) and
+            # the current one; controllers answer a resent measurement again without stepping.
+            resend = [(k, messages) for k, messages in ep.recent if k > min(ep.verdict, ep.k - 1)]
+            self.get_logger().warning(f"episode {ep.info.episode}: measurement(s) {', '.join(str(k) for k, _ in resend)} "
+                                      f"resent, no {' and no '.join(missing)} after {self.cfg['resend_period_s']:g} s "
+                                      f"(twist subscriptions matched: {self._twist_sub.get_publisher_count()})",
+                                      throttle_duration_sec=5.0)
+            for _, messages in resend:
+                self._send(messages)
 
     # --- fixed rate -------------------------------------------------------------------------------
 
