@@ -154,10 +154,13 @@ def test_cli_sweep_and_episode_with_the_graph_engine(tmp_path):
     assert len(list((out / "bags").iterdir())) == 4
     assert node_processes_under(tmp_path) == []
 
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
     one = subprocess.run(_cli("episode", "--engine", "graph", "--method", "pcsh", "--task", "t3", "--value", "20",
                               "--noise", "0.3", "--seed", "5", "--json"),
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path, env={**os.environ, "TMPDIR": str(scratch)})
     assert one.returncode == 0, one.stderr
+    assert list(scratch.glob("vs-graph-logs-*")) == []  # the temporary node logs of a run without trouble are removed
     row = json.loads(one.stdout.splitlines()[-1])
     ref = batch_rows[(batch_rows.method == "pcsh") & (batch_rows.task == "t3")].iloc[0]
     assert (row["iterations"], row["halt_reason"]) == (ref["iterations"], ref["halt_reason"])

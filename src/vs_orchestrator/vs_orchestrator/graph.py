@@ -26,6 +26,7 @@ import math
 import os
 import signal
 import subprocess
+import shutil
 import sys
 import tempfile
 import threading
@@ -62,10 +63,11 @@ class GraphOptions:
 
     rate_hz: lockstep rate (a power of two makes the graph reproduce the batch engine bit for bit);
     bag_dir: where the metrics node writes the episodes' bags (None: no bags); log_dir: the nodes'
-    output, one file per process (None: a temporary directory); domains: ROS_DOMAIN_ID of each worker
-    (None: claimed from SAFE_DOMAINS); episode_timeout_s: wall time of an episode before its nodes
-    count as hung (None: 30 s + 50 ms per allowed iteration); max_deaths: consecutive node deaths
-    after which a worker gives up (its remaining episodes are reported node_died without running);
+    output, one file per process (None: a temporary directory, removed when nothing went wrong);
+    domains: ROS_DOMAIN_ID of each worker (None: claimed from SAFE_DOMAINS); episode_timeout_s: wall
+    time of an episode before its nodes count as hung (None: 30 s + 50 ms per allowed iteration);
+    max_deaths: consecutive node deaths after which a worker gives up (its remaining episodes are
+    reported node_died without running);
     metrics_lag: how many measurements the metrics node's verdicts may trail the control loop
     (sim_node's metrics_lag; 0 makes the sim wait for each verdict, never running past a halt).
     """
@@ -490,6 +492,7 @@ class _Run:
         self.processes: list[NodeProcess] = []
         self.errors: list[BaseException] = []
         self.warnings: list[str] = []
+        self.temporary_logs = not options.log_dir
         self.log_dir = Path(options.log_dir) if options.log_dir else Path(tempfile.mkdtemp(prefix="vs-graph-logs-"))
 
 
@@ -554,6 +557,8 @@ def run_episodes(
     missing = [i for i, row in enumerate(run.rows) if row is None]
     if missing:
         raise GraphError(f"{len(missing)} episodes got no result (node logs: {run.log_dir})")
+    if run.temporary_logs and not run.warnings and all(row["halt_reason"] != Halt.NODE_DIED.label for row in run.rows):
+        shutil.rmtree(run.log_dir, ignore_errors=True)  # nothing went wrong: nobody will read them
     return run.rows
 
 
