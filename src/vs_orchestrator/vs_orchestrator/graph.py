@@ -80,7 +80,7 @@ class GraphOptions:
     episode_timeout_s: float | None = None
     max_deaths: int = 3
     resend_period_s: float = 0.25
-    metrics_lag: int = 1
+    metrics_lag: int = 0
     on_event: Callable[[int, str, dict], None] | None = field(default=None, compare=False)
     """Called from a worker thread as on_event(worker, event, details): events ``started`` (details:
     the NodeProcess objects by role), ``running`` (the simulator accepted episode ``index``),
