@@ -85,6 +85,21 @@ def test_graph_engine_matches_the_batch_engine_for_every_method(tmp_path):
     assert bags == sorted(bag_name(e.method, e.task, e.value, e.noise_px, e.depth_mode, e.trial) for e in episodes)
 
 
+def test_a_metrics_lag_changes_neither_results_nor_bags(tmp_path):
+    """With metrics_lag the sim runs up to that many measurements past a halt; none of them counts."""
+    episodes = grid(["ibvs", "pcsh"], ["true"], [("t2", -0.5, 0.3), ("t1", 90.0, 0.5)])
+    options = graph.GraphOptions(workers=1, bag_dir=tmp_path / "bags", log_dir=tmp_path / "logs", metrics_lag=2)
+    rows = graph.run_episodes(episodes, 3, options=options)
+    ref = batch.run_episodes(episodes, 3)
+    assert [(r["iterations"], r["halt_reason"]) for r in rows] == [(r["iterations"], r["halt_reason"]) for r in ref]
+    assert max(abs(g[k] - b[k]) for g, b in zip(rows, ref) for k in METRICS) <= 1e-9
+    assert all(r["halt_reason"] != "max_iterations" for r in ref)  # every episode halts early, where the sim may run past
+    for ep, row in zip(episodes, rows):
+        bag = replay.read_bag(tmp_path / "bags" / bag_name(ep.method, ep.task, ep.value, ep.noise_px, ep.depth_mode, ep.trial))
+        assert [m.iteration for _, m in bag["/features"]] == list(range(row["iterations"] + 1))
+        assert replay.recompute(bag) == replay.recorded_result(bag)
+
+
 LONG = HaltCriteria(success_px=1e-9, steady_px=1e-12, max_iterations=600)
 
 
