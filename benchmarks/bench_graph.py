@@ -7,7 +7,11 @@
    (start_episode to EpisodeResult).
 2. loop: sim_node (lockstep, not waiting for a metrics node) and a controller node in two processes:
    the control loop alone; steps/s between measurements 10 and STEPS.
-3. latency: a ControllerNode in this process, stepped with EventsExecutor.spin_once as its executable
+3. floor: the messaging alone. This process and an echo process (rclpy, EventsExecutor, raw CDR, the
+   STREAM QoS) bounce one small message: round trips per second and the CPU time per round trip of
+   both processes. A lockstep step is at least one such round trip (features out, twist back) and
+   costs one per further message delivered.
+4. latency: a ControllerNode in this process, stepped with EventsExecutor.spin_once as its executable
    does, fed at RATE_HZ over best-effort QoS by a stand-in camera in another process; the time from
    the feature message's callback to the twist published (``ControllerNode.latencies``); median, p99.
    ``law`` is the vs_core law call alone on the same input (batch of one), for comparison.
@@ -105,6 +109,82 @@ def loop_rate(method: str, steps: int, workdir: Path) -> float:
         rclpy.try_shutdown(context=context)
         for fh in locks:
             fh.close()
+
+
+def echo(seconds: float) -> None:
+    """--echo mode: answer every message on ``ping`` with the same bytes on ``pong``."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from std_msgs.msg import UInt8MultiArray
+
+    from vs_graph import contract
+
+    rclpy.init()
+    node = rclpy.create_node("bench_echo")
+    pub = node.create_publisher(UInt8MultiArray, "pong", contract.STREAM)
+    node.create_subscription(UInt8MultiArray, "ping", pub.publish, contract.STREAM, raw=True)
+    executor = EventsExecutor()
+    executor.add_node(node)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+    rclpy.try_shutdown()
+
+
+def floor(rounds: int) -> tuple[float, float]:
+    """(round trips per second, CPU ms per round trip of both processes) of a raw ping-pong."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.experimental import EventsExecutor
+    from rclpy.serialization import serialize_message
+    from rclpy.signals import SignalHandlerOptions
+    from std_msgs.msg import UInt8MultiArray
+
+    from vs_graph import contract
+    from vs_orchestrator import graph
+
+    domains, locks = graph.claim_domains(1)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domains[0])}
+    peer = subprocess.Popen([sys.executable, __file__, "--echo", "120"], env=env, start_new_session=True)
+    context = Context()
+    rclpy.init(context=context, domain_id=domains[0], signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node("bench_ping", context=context)
+        pub = node.create_publisher(UInt8MultiArray, "ping", contract.STREAM)
+        got = []
+        node.create_subscription(UInt8MultiArray, "pong", got.append, contract.STREAM, raw=True)
+        executor = EventsExecutor(context=context)
+        executor.add_node(node)
+        payload = serialize_message(UInt8MultiArray(data=bytes(160)))  # about a FeaturePoints message
+        deadline = time.monotonic() + 60
+        while not (pub.get_subscription_count() and node.count_publishers("pong")) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+
+        def bounce(n):
+            for _ in range(n):
+                target = len(got) + 1
+                pub.publish(payload)
+                while len(got) < target:
+                    executor.spin_once(timeout_sec=1.0)
+                got.clear()
+
+        bounce(500)  # warm-up
+        cpu0, peer0, t0 = time.process_time(), _cpu_s(peer.pid), time.perf_counter()
+        bounce(rounds)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0 + _cpu_s(peer.pid) - peer0
+        return rounds / wall, cpu / rounds * 1e3
+    finally:
+        peer.kill()
+        peer.wait()
+        rclpy.try_shutdown(context=context)
+        for fh in locks:
+            fh.close()
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` (all its threads)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def camera_standin(rate_hz: float, seconds: float) -> None:
@@ -224,9 +304,13 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer steps, shorter latency runs")
     ap.add_argument("--methods", nargs="*", default=list(METHODS))
     ap.add_argument("--camera", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--echo", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.camera is not None:
         camera_standin(RATE_HZ, args.camera)
+        return
+    if args.echo is not None:
+        echo(args.echo)
         return
     steps = 300 if args.quick else 2000
     seconds = 3.0 if args.quick else 10.0
@@ -235,6 +319,8 @@ def main() -> None:
           f"noise {NOISE_PX} px, {steps} lockstep steps per episode, latency at {RATE_HZ:g} Hz for {seconds:g} s")
     print(f"{'method':<6} {'graph steps/s':>13} {'  no bags':>9} {'loop steps/s':>12} {'latency ms':>10} "
           f"{'p99 ms':>7} {'samples':>7} {'law ms':>7}")
+    rate, cpu = floor(2000 if args.quick else 10000)
+    print(f"floor: raw ping-pong between two processes: {rate:,.0f} round trips/s, {cpu:.3f} ms CPU per round trip")
     with tempfile.TemporaryDirectory(prefix="vs-bench-graph-") as tmp:
         workdir = Path(tmp)
         for method in args.methods:
