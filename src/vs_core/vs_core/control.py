@@ -101,6 +101,13 @@ def check_gains(gains: np.ndarray) -> np.ndarray:
     return g
 
 
+# LawStatus codes as int8 scalars, for np.where (IntEnum members as its operands are several times slower)
+_CODE_OK, _CODE_SINGULAR_JACOBIAN, _CODE_HOMOGRAPHY_FAILED, _CODE_NO_VALID_DECOMPOSITION = (
+    np.int8(s) for s in (LawStatus.OK, LawStatus.SINGULAR_JACOBIAN, LawStatus.HOMOGRAPHY_FAILED,
+                         LawStatus.NO_VALID_DECOMPOSITION)
+)
+
+
 def _status(ok: np.ndarray, failure: LawStatus) -> np.ndarray:
     return np.where(ok, LawStatus.OK, failure).astype(np.int8)
 
@@ -242,14 +249,11 @@ class PlaneMotion:
 def plane_motion(goal: Goal, f: np.ndarray, state: homography.HomographyState) -> PlaneMotion:
     """Homography from current to goal features by normalised DLT, its decomposition, and the
     solution chosen by visibility and continuity with ``state`` (SPEC.md "Controllers")."""
-    H, ok_h = homography.estimate_homography(f, goal.features, goal.focal_px)
-    m_star = homography.normalised_points(goal.features, goal.focal_px)
-    dec = homography.decompose_homography(H)
-    R, t_over_d, _, ok_d, new_state = homography.select_solution(dec, np.broadcast_to(m_star, f.shape[:-1] + (3,)), state)
-    rho = homography.depth_ratio(H, m_star)
-    ok_d &= ok_h & np.all(rho > 0, axis=-1)
-    status = np.where(ok_h, np.where(ok_d, LawStatus.OK, LawStatus.NO_VALID_DECOMPOSITION), LawStatus.HOMOGRAPHY_FAILED)
-    return PlaneMotion(R, t_over_d, np.where(ok_d[..., None], rho, 1.0), status.astype(np.int8), new_state)
+    # one pass: estimate, normalised goal points, decomposition, selection, rho = depth_ratio
+    _, ok_h, rho, (R, t_over_d, _, ok_d, new_state) = homography.homography_step(f, goal.features, state, goal.focal_px)
+    ok_d &= ok_h & (rho > 0).all(axis=-1)
+    status = np.where(ok_h, np.where(ok_d, _CODE_OK, _CODE_NO_VALID_DECOMPOSITION), _CODE_HOMOGRAPHY_FAILED)
+    return PlaneMotion(R, t_over_d, np.where(ok_d[..., None], rho, 1.0), status, new_state)
 
 
 @dataclass(frozen=True)
@@ -329,14 +333,14 @@ class KD(HomographyLaw):
         e, coupling = np.broadcast_arrays(point_error(f, self.goal.features), np.sum(L_v * v[..., None, :], axis=-1))
         x, ok = lstsq(L_w, np.stack([e, coupling], -2))
         w = -self.gains[..., 3:] * x[..., 0, :] - x[..., 1, :]
-        status = np.where((motion.status == LawStatus.OK) & ~ok, LawStatus.SINGULAR_JACOBIAN, motion.status)
-        return _partitioned_output(v, w, status.astype(np.int8), motion.state)
+        status = np.where((motion.status == _CODE_OK) & ~ok, _CODE_SINGULAR_JACOBIAN, motion.status)
+        return _partitioned_output(v, w, status, motion.state)
 
 
 def _partitioned_output(v: np.ndarray, w: np.ndarray, status: np.ndarray, state) -> LawOutput:
     twist = np.concatenate(np.broadcast_arrays(v, w), axis=-1)
-    ok = (status == LawStatus.OK) & np.all(np.isfinite(twist), axis=-1)
-    status = np.where((status == LawStatus.OK) & ~ok, LawStatus.SINGULAR_JACOBIAN, status).astype(np.int8)
+    ok = (status == _CODE_OK) & np.isfinite(twist).all(axis=-1)
+    status = np.where((status == _CODE_OK) & ~ok, _CODE_SINGULAR_JACOBIAN, status).astype(np.int8, copy=False)
     return LawOutput(np.where(ok[..., None], twist, 0.0), status, state)
 
 

@@ -23,14 +23,22 @@ Conventions (shared by the whole project)
 
 Batching: every function accepts leading batch axes and processes each batch element on its own
 (no reduction across the batch) with elementwise arithmetic (+ - * / sqrt, comparisons), so an
-element's result is bit-identical whether it is computed alone or inside a batch. Internally
-arrays are laid out component-first, batch-last ((3, 3, B) for a stack of matrices) so that
-every operation runs on contiguous length-B vectors.
+element's result is bit-identical whether it is computed alone or inside a batch. The algorithms
+are written once, on nested lists (vectors, matrices, point sets) whose scalars are either (B,)
+arrays, one entry per episode (``_Arrays``), or, for a small batch (a controller node's batch of
+one), Python floats, one episode after the other (``_Floats``): the same IEEE operations in the
+same order, so the two agree bit for bit, and Python floats are several times faster than numpy
+on short arrays. Where Python raises instead of giving inf or NaN (x / 0, only on degenerate
+input), that call runs on arrays.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import itertools
+import math
+import operator
 
 import numpy as np
 
@@ -41,6 +49,7 @@ __all__ = [
     "decompose_homography",
     "depth_ratio",
     "estimate_homography",
+    "homography_step",
     "normalised_points",
     "select_solution",
 ]
@@ -50,11 +59,16 @@ DEFAULT_DEGENERACY_TOL = 1e-9
 DEFAULT_ROTATION_TOL = 1e-10
 
 _JACOBI_SWEEPS = 4
+# the rotations of one cyclic sweep: (p, q) and, as indices into the off-diagonal entries
+# [a01, a02, a12], the entry (p, q) zeroed and the entries (p, r), (q, r) it mixes (r the third index)
+_JACOBI_PAIRS = ((0, 1, 0, 1, 2), (0, 2, 1, 0, 2), (1, 2, 2, 0, 1))
 _RANK2_TOL = 1e-12  # sigma_2^2 / sigma_1^2 at or below this: H is taken as of rank <= 1
-_TINY = np.finfo(np.float64).tiny
-_SQRT2 = np.sqrt(2.0)
-_EYE = np.eye(3)
-_E3 = np.array([0.0, 0.0, 1.0])
+_TINY = float(np.finfo(np.float64).tiny)
+_SQRT2 = math.sqrt(2.0)
+# constants as nested lists of Python floats (they broadcast against (B,) arrays)
+_EYE = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+_E3 = [0.0, 0.0, 1.0]
+_ZERO3 = [0.0, 0.0, 0.0]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -76,152 +90,401 @@ def _as_array(name, x, tail, min_points=None):
 
 def _broadcast_batch(named):
     """Broadcast batch shape of arrays given as (name, array, number of core axes)."""
+    shapes = [a.shape[: a.ndim - c] for _, a, c in named]
+    if all(s == shapes[0] for s in shapes):
+        return shapes[0]
     try:
-        return np.broadcast_shapes(*(a.shape[: a.ndim - c] for _, a, c in named))
+        return np.broadcast_shapes(*shapes)
     except ValueError:
         desc = ", ".join(f"{n} {a.shape}" for n, a, _ in named)
         raise ValueError(f"batch axes do not broadcast: {desc}") from None
 
 
 def _check_focal(focal_px):
-    f = np.asarray(focal_px, dtype=np.float64)
-    if f.ndim != 0 or not np.isfinite(f) or f <= 0.0:
+    if isinstance(focal_px, float):  # a Python float or a numpy float64 scalar
+        f = float(focal_px)
+    else:
+        a = np.asarray(focal_px, dtype=np.float64)
+        f = float(a) if a.ndim == 0 else math.nan
+    if not (math.isfinite(f) and f > 0.0):
         raise ValueError(f"focal_px must be a finite positive scalar in px, got {focal_px!r}")
-    return float(f)
+    return f
 
 
-def _where(mask, a, b):
-    """np.where(mask, a, b), returning an operand unchanged when the mask is uniform (same result)."""
-    shape = np.broadcast_shapes(mask.shape, np.shape(a), np.shape(b))
-    if np.shape(a) == shape and mask.all():
-        return a
-    if np.shape(b) == shape and not mask.any():
-        return b
-    return np.where(mask, a, b)
+# nested lists ("trees") of scalars: a vector is [x, y, z], a matrix a list of rows, a point set
+# a list of points, and so on; every leaf is one scalar quantity of every episode
 
 
-def _to_cols(a, batch, n_core):
-    """(batch..., *core) -> (*core, B), contiguous, after broadcasting to ``batch``."""
-    core = a.shape[a.ndim - n_core :]
-    flat = np.broadcast_to(a, batch + core).reshape((-1,) + core)
-    return np.ascontiguousarray(np.moveaxis(flat, 0, -1))
+def _leaves(tree):
+    """The scalars of a tree, as a list in row-major order."""
+    if not isinstance(tree, list):
+        return [tree]
+    out = []
+    for t in tree:
+        if not isinstance(t, list):
+            out.append(t)
+        elif isinstance(t[0], list):
+            out.extend(_leaves(t))
+        else:
+            out.extend(t)
+    return out
 
 
-def _from_cols(x, batch):
-    """(*core, B) -> (batch..., *core)."""
-    return np.ascontiguousarray(np.moveaxis(x, -1, 0)).reshape(batch + x.shape[:-1])
+def _tree_shape(tree):
+    shape = []
+    while isinstance(tree, list):
+        shape.append(len(tree))
+        tree = tree[0]
+    return tuple(shape)
+
+
+def _unflatten(template, leaves):
+    """The leaves of the iterator ``leaves``, nested like ``template``."""
+    if isinstance(template, list):
+        return [_unflatten(t, leaves) for t in template]
+    return next(leaves)
+
+
+def _map2(fn, a, b):
+    """fn on the leaves of two equally nested trees."""
+    if isinstance(a, list):
+        return [_map2(fn, x, y) for x, y in zip(a, b)]
+    return fn(a, b)
+
+
+def _split_scalars(a):
+    """Array -> tree of its entries as numpy scalars (numpy semantics: no Python float exceptions)."""
+    if a.ndim == 0:
+        return a[()]
+    return [_split_scalars(x) for x in a] if a.ndim > 1 else list(a)
+
+
+def _split(a):
+    """(*core, B) array -> tree of its (B,) rows (views)."""
+    return [_split(x) for x in a] if a.ndim > 1 else a
+
+
+def _all(masks):
+    return functools.reduce(operator.and_, masks)
+
+
+def _any(masks):
+    return functools.reduce(operator.or_, masks)
 
 
 # ---------------------------------------------------------------------------------------------
-# small linear algebra on (..., 3, B) vectors and (..., 3, 3, B) matrices; fixed rounding order
+# the two representations of a batch: the elementwise primitives the algorithms use
+
+
+class _Arrays:
+    """A batch of B episodes at once: every scalar is a (B,) array, or a numpy scalar or Python
+    float constant, which broadcasts."""
+
+    sqrt = staticmethod(np.sqrt)
+    abs = staticmethod(np.abs)
+    copysign = staticmethod(np.copysign)
+    minimum = staticmethod(np.minimum)
+    maximum = staticmethod(np.maximum)
+    isfinite = staticmethod(np.isfinite)
+    not_ = staticmethod(np.logical_not)
+
+    def __init__(self, batch):
+        self.batch = batch
+        self.size = math.prod(batch)
+
+    def unpack(self, a, n_core, copy=True, batch=None):
+        """(batch'..., *core) array, batch' broadcasting to the batch -> tree (core) of (B,) arrays:
+        rows of one contiguous (*core, B) copy, or strided views if not ``copy`` (for an input
+        only chosen from, not computed on); numpy scalars, which broadcast, for an input without
+        batch axes (one goal for all)."""
+        if a.ndim == n_core:
+            return _split_scalars(a)
+        core = a.shape[a.ndim - n_core :]
+        flat = np.moveaxis(np.broadcast_to(a, (self.batch if batch is None else batch) + core).reshape((-1,) + core), 0, -1)
+        return _split(np.ascontiguousarray(flat) if copy else flat)
+
+    def pack(self, tree, dtype=np.float64, batch=None):
+        """Tree (core) of (B,) arrays or constants -> (batch..., *core) array."""
+        leaves = _leaves(tree)
+        out = np.empty((self.size, len(leaves)), dtype)  # written in place: one allocation
+        for i, leaf in enumerate(leaves):
+            out[:, i] = leaf
+        return out.reshape((self.batch if batch is None else batch) + _tree_shape(tree))
+
+    def stacked(self, tree):
+        """Tree (core) -> (B, *core) array, for LAPACK."""
+        return self.pack(tree, batch=(self.size,))
+
+    def unstacked(self, a, n_core):
+        """(B, *core) array -> tree."""
+        return self.unpack(a, n_core, batch=(self.size,))
+
+    def where(self, mask, a, b):
+        """Trees a where ``mask`` (B,) else b; where the mask is uniform, an operand as it is (a
+        constant as numpy scalars: no Python float arithmetic, which raises where numpy's gives
+        inf or NaN, may follow)."""
+        if mask.all():
+            return _as_numpy(a)
+        if not mask.any():
+            return _as_numpy(b)
+        return _map2(lambda x, y: np.where(mask, x, y), a, b)
+
+    @staticmethod
+    def all_finite(xs):
+        """All of the scalars ``xs`` (an iterable) finite: (B,) bool."""
+        return _all([np.isfinite(x) for x in xs])
+
+    def argmin(self, xs):
+        """np.argmin over the list ``xs`` of scalars: (B,) indices."""
+        rows = np.empty((len(xs), self.size))
+        for i, x in enumerate(xs):
+            rows[i] = x
+        return np.argmin(rows, axis=0)
+
+    def choose(self, k, options):
+        """options[k] (a list of equally nested trees), elementwise over the batch ``k`` (B,)."""
+        picked = [x if isinstance(x, np.ndarray) else np.full(self.size, x) for x in _leaves(options[0])]
+        for j in range(1, len(options)):
+            here = k == j
+            if here.any():  # options no episode picks cost nothing
+                picked = [np.where(here, x, y) for x, y in zip(_leaves(options[j]), picked)]
+        return _unflatten(options[0], iter(picked))
+
+
+def _as_numpy(tree):
+    """A tree of numpy arrays or scalars as it is; a constant (a tree of Python floats: the
+    algorithms pass no mixed ones) as numpy scalars."""
+    leaf = tree
+    while isinstance(leaf, list):
+        leaf = leaf[0]
+    if isinstance(leaf, (np.ndarray, np.generic)):
+        return tree
+    return [_as_numpy(t) for t in tree] if isinstance(tree, list) else np.float64(tree)
+
+
+def _fmin(a, b):
+    """np.minimum on floats: NaN propagates, b on ties (minimum(0.0, -0.0) is -0.0)."""
+    return a if a < b or a != a else b
+
+
+def _fmax(a, b):
+    """np.maximum on floats: NaN propagates, b on ties."""
+    return a if a > b or a != a else b
+
+
+def _fargmin(xs):
+    """np.argmin on floats: the first NaN, else the first minimum."""
+    k = 0
+    for i in range(1, len(xs)):
+        if xs[k] != xs[k]:
+            break
+        if xs[i] < xs[k] or xs[i] != xs[i]:
+            k = i
+    return k
+
+
+class _Floats:
+    """The episodes of a small batch one at a time: every scalar is a Python float or bool.
+    ``episodes`` splits an input into one tree per episode and ``pack`` joins the results."""
+
+    sqrt = staticmethod(math.sqrt)
+    abs = staticmethod(abs)
+    copysign = staticmethod(math.copysign)
+    minimum = staticmethod(_fmin)
+    maximum = staticmethod(_fmax)
+    isfinite = staticmethod(math.isfinite)
+    not_ = staticmethod(operator.not_)
+    argmin = staticmethod(_fargmin)
+
+    def __init__(self, batch):
+        self.batch = batch
+
+    def episodes(self, a, n_core, copy=True):
+        """(batch'..., *core) array, batch' broadcasting to the batch -> [tree of Python floats,
+        one per episode]."""
+        lead = a.ndim - n_core
+        if lead == 0:
+            return [a.tolist()] * math.prod(self.batch)
+        if a.shape[:lead] != self.batch:
+            a = np.broadcast_to(a, self.batch + a.shape[lead:])
+            lead = len(self.batch)
+        trees = a.tolist()
+        for _ in range(lead - 1):
+            trees = [t for row in trees for t in row]
+        return trees
+
+    def pack(self, trees, dtype=np.float64):
+        """[tree (core), one per episode] -> (batch..., *core) array."""
+        a = np.array(trees, dtype)
+        return a.reshape(self.batch + a.shape[1:])
+
+    @staticmethod
+    def stacked(tree):
+        return np.array(tree)[None]
+
+    @staticmethod
+    def unstacked(a, n_core):
+        return a[0].tolist()
+
+    @staticmethod
+    def all_finite(xs):
+        return all(map(math.isfinite, xs))
+
+    @staticmethod
+    def where(mask, a, b):
+        return a if mask else b
+
+    @staticmethod
+    def choose(k, options):
+        return options[k]
+
+
+def _by_episode(results):
+    """[result of each episode] -> the results' structure (nested tuples) holding, for each of
+    its trees, the list of the episodes' trees."""
+    if isinstance(results[0], tuple):
+        return tuple(_by_episode([r[i] for r in results]) for i in range(len(results[0])))
+    return results
+
+
+_FLOAT_BATCH = 6
+"""Batches of up to this many episodes run on Python floats, one episode after the other: faster
+than numpy's per-call overhead on short arrays (a controller node's batch of one, an engine's last
+episodes)."""
+
+
+def _run(algorithm, batch, inputs, *args):
+    """``algorithm(xp, *trees, *args)`` on ``inputs`` [(array, number of core axes[, copy]), ...]
+    with batch shape ``batch``; returns (xp, result), to ``xp.pack``. A batch of up to ``_FLOAT_BATCH``
+    episodes runs on Python floats, except where Python raises and IEEE arithmetic gives inf or
+    NaN (x / 0 on degenerate input): then, like any other batch, on arrays."""
+    if 0 < math.prod(batch) <= _FLOAT_BATCH:
+        xp = _Floats(batch)
+        try:
+            trees = zip(*(xp.episodes(*i) for i in inputs))
+            return xp, _by_episode([algorithm(xp, *episode, *args) for episode in trees])
+        except (ZeroDivisionError, ValueError):
+            pass
+    xp = _Arrays(batch)
+    with np.errstate(all="ignore"):
+        return xp, algorithm(xp, *(xp.unpack(*i) for i in inputs), *args)
+
+
+# ---------------------------------------------------------------------------------------------
+# small linear algebra on vectors [x, y, z] and matrices (lists of rows); fixed rounding order
 
 
 def _dot(a, b):
-    return a[..., 0, :] * b[..., 0, :] + a[..., 1, :] * b[..., 1, :] + a[..., 2, :] * b[..., 2, :]
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def _cross(a, b):
-    return np.stack(
-        [
-            a[..., 1, :] * b[..., 2, :] - a[..., 2, :] * b[..., 1, :],
-            a[..., 2, :] * b[..., 0, :] - a[..., 0, :] * b[..., 2, :],
-            a[..., 0, :] * b[..., 1, :] - a[..., 1, :] * b[..., 0, :],
-        ],
-        axis=-2,
-    )
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
 def _matvec(m, x):
-    return m[..., :, 0, :] * x[..., None, 0, :] + m[..., :, 1, :] * x[..., None, 1, :] + m[..., :, 2, :] * x[..., None, 2, :]
+    return [_dot(row, x) for row in m]
 
 
 def _matmul(a, b):
-    return (
-        a[..., :, 0, None, :] * b[..., None, 0, :, :]
-        + a[..., :, 1, None, :] * b[..., None, 1, :, :]
-        + a[..., :, 2, None, :] * b[..., None, 2, :, :]
-    )
+    return [[a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j] for j in range(3)] for i in range(3)]
 
 
-def _outer(a, b):
-    return a[..., :, None, :] * b[..., None, :, :]
+def _column(m, j):
+    return [row[j] for row in m]
 
 
-def _unit(x):
-    return x / np.sqrt(_dot(x, x))[..., None, :]
+def _neg(x):
+    """-x for a vector or a matrix."""
+    return [[-e for e in row] for row in x] if isinstance(x[0], list) else [-e for e in x]
+
+
+def _div(x, s):
+    """x / s for a vector, a matrix or a point set."""
+    return [[e / s for e in row] for row in x] if isinstance(x[0], list) else [e / s for e in x]
+
+
+def _unit(xp, x):
+    return _div(x, xp.sqrt(_dot(x, x)))
 
 
 def _gram(h):
-    """h^T h for (3, 3, B), exactly symmetric."""
-    return h[0, :, None] * h[0, None, :] + h[1, :, None] * h[1, None, :] + h[2, :, None] * h[2, None, :]
+    """h^T h, exactly symmetric."""
+    return [[h[0][i] * h[0][j] + h[1][i] * h[1][j] + h[2][i] * h[2][j] for j in range(3)] for i in range(3)]
 
 
-def _sum0(x):
-    """Sum over axis 0, sequentially (the same rounding for every batch size)."""
-    acc = x[0]
-    for i in range(1, x.shape[0]):
-        acc = acc + x[i]
+def _sum(xs):
+    """Sequential sum of the list ``xs`` (the same rounding for every batch size)."""
+    acc = xs[0]
+    for x in xs[1:]:
+        acc = acc + x
     return acc
 
 
-def _jacobi(g, vectors, sweeps=None):
-    """Eigen-decomposition of symmetric (3, 3, B) stacks by cyclic Jacobi rotations.
+def _all_finite(xp, *vectors):
+    """Every entry of the vectors (lists of scalars, e.g. the rows of a matrix) finite."""
+    return xp.all_finite(itertools.chain(*vectors))
 
-    A fixed number of sweeps (quadratic convergence: 3x3 stacks reach machine precision in 4),
+
+def _max_abs(xp, *vectors):
+    """The largest |entry| of the vectors (np.max: NaN if any is NaN)."""
+    return functools.reduce(xp.maximum, map(xp.abs, itertools.chain(*vectors)))
+
+
+def _jacobi(xp, g, vectors):
+    """Eigen-decomposition of a symmetric 3x3 matrix g by cyclic Jacobi rotations.
+
+    A fixed number of sweeps (quadratic convergence: 3x3 matrices reach machine precision in 4),
     no data-dependent control flow, accurate for clustered eigenvalues (near-pure rotations).
-    Returns unsorted eigenvalues [d0, d1, d2] (each (B,)) and, if ``vectors``, V (3, 3, B) whose
-    column j is the unit eigenvector of d_j.
+    Returns unsorted eigenvalues [d0, d1, d2] and, if ``vectors``, V (a matrix) whose column j is
+    the unit eigenvector of d_j.
     """
-    sweeps = _JACOBI_SWEEPS if sweeps is None else sweeps
-    d = [g[0, 0].copy(), g[1, 1].copy(), g[2, 2].copy()]
-    off = {(0, 1): g[0, 1].copy(), (0, 2): g[0, 2].copy(), (1, 2): g[1, 2].copy()}
-    zero = np.zeros_like(d[0])
-    v = [[zero + float(i == j) for j in range(3)] for i in range(3)] if vectors else None
-    for _ in range(sweeps):
-        for p, q, r in ((0, 1, 2), (0, 2, 1), (1, 2, 0)):
-            apq = off[(p, q)]
+    d = [g[0][0], g[1][1], g[2][2]]
+    off = [g[0][1], g[0][2], g[1][2]]
+    v = [[float(i == j) for j in range(3)] for i in range(3)] if vectors else None
+    sqrt, copysign = xp.sqrt, xp.copysign
+    for _ in range(_JACOBI_SWEEPS):
+        for p, q, kpq, kp, kq in _JACOBI_PAIRS:
+            apq = off[kpq]
             delta = d[q] - d[p]
             # tan of the rotation angle, the smaller root (Golub & Van Loan, symmetric Schur)
             twice = apq + apq
-            tan = twice / (delta + np.copysign(np.sqrt(delta * delta + twice * twice), delta) + _TINY)
-            c = 1.0 / np.sqrt(1.0 + tan * tan)
+            tan = twice / (delta + copysign(sqrt(delta * delta + twice * twice), delta) + _TINY)
+            c = 1.0 / sqrt(1.0 + tan * tan)
             s = tan * c
             d[p] = d[p] - tan * apq
             d[q] = d[q] + tan * apq
-            off[(p, q)] = zero
-            kp, kq = (min(p, r), max(p, r)), (min(q, r), max(q, r))
+            off[kpq] = 0.0
             apr, aqr = off[kp], off[kq]
             off[kp] = c * apr - s * aqr
             off[kq] = s * apr + c * aqr
             if vectors:
-                for i in range(3):
-                    vip, viq = v[i][p], v[i][q]
-                    v[i][p] = c * vip - s * viq
-                    v[i][q] = s * vip + c * viq
-    if not vectors:
-        return d
-    return d, np.stack([np.stack(row) for row in v])
+                for row in v:
+                    vip, viq = row[p], row[q]
+                    row[p] = c * vip - s * viq
+                    row[q] = s * vip + c * viq
+    return (d, v) if vectors else d
 
 
-def _median3(a, b, c):
-    return np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))
+def _median3(xp, a, b, c):
+    return xp.maximum(xp.minimum(a, b), xp.minimum(xp.maximum(a, b), c))
 
 
-def _sorted_eigh(g):
-    """Ascending eigenvalues (3, B) and eigenvectors (3, 3, B) (columns) of symmetric (3, 3, B)."""
-    d, v = _jacobi(g, vectors=True)
-    size = d[0].shape[0]
-    rank1 = (d[0] <= d[1]).astype(np.intp) + (d[2] < d[1])
-    rank2 = (d[0] <= d[2]).astype(np.intp) + (d[1] <= d[2])
-    base = np.arange(size)
-    wf = np.concatenate(d)
-    vf = v.reshape(3, 3 * size)
-    w_out, v_out = [], []
+def _sorted_eigh(xp, g):
+    """Ascending eigenvalues [w0, w1, w2] and eigenvectors V (columns) of a symmetric matrix g."""
+    d, v = _jacobi(xp, g, vectors=True)
+    # the position of d1 and d2 in ascending order (int: 1 * bool); d0 takes the one left
+    rank1 = 1 * (d[0] <= d[1]) + (d[2] < d[1])
+    rank2 = 1 * (d[0] <= d[2]) + (d[1] <= d[2])
+    pairs = [[d[j]] + _column(v, j) for j in range(3)]  # eigenvalue j and its vector
+    w, cols = [], []
     for k in range(3):
-        idx = (rank1 == k) * size + (rank2 == k) * (2 * size) + base
-        w_out.append(wf.take(idx, mode="clip"))  # clip: NaN ranks (never for finite input) stay in range
-        v_out.append(vf.take(idx, axis=1, mode="clip"))
-    return np.stack(w_out), np.stack(v_out, axis=1)
+        # 3 (both ranks k) only for NaN, never for finite input
+        src = xp.minimum(1 * (rank1 == k) + 2 * (rank2 == k), 2)
+        wk, *col = xp.choose(src, pairs)
+        w.append(wk)
+        cols.append(col)
+    return w, [list(row) for row in zip(*cols)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -255,77 +518,100 @@ def depth_ratio(H, m_star):
 
 
 # ---------------------------------------------------------------------------------------------
-# estimation
+# estimation (trees: a point set is a list of N points [x, y])
 
 
-def _hartley(x):
-    """Hartley normalisation of (N, 2, B) points: centroid to 0, mean distance to sqrt(2).
-    Returns the normalised points, the centroid (2, B), the scale (B,) and a validity mask (B,)."""
-    n = x.shape[0]
-    centroid = _sum0(x) / n
-    dx = x - centroid
-    mean_dist = _sum0(np.sqrt(dx[:, 0] * dx[:, 0] + dx[:, 1] * dx[:, 1])) / n
-    good = np.isfinite(mean_dist) & (mean_dist > 0.0)
-    scale = _SQRT2 / _where(good, mean_dist, 1.0)
-    return dx * scale, centroid, scale, good
+def _hartley(xp, x):
+    """Hartley normalisation of N points: centroid to 0, mean distance to sqrt(2).
+    Returns the normalised points, the centroid [cx, cy], the scale and a validity mask."""
+    n = len(x)
+    centroid = [_sum([pt[0] for pt in x]) / n, _sum([pt[1] for pt in x]) / n]
+    dx = [[pt[0] - centroid[0], pt[1] - centroid[1]] for pt in x]
+    mean_dist = _sum([xp.sqrt(d[0] * d[0] + d[1] * d[1]) for d in dx]) / n
+    good = xp.isfinite(mean_dist) & (mean_dist > 0.0)
+    scale = _SQRT2 / xp.where(good, mean_dist, 1.0)
+    return [[d[0] * scale, d[1] * scale] for d in dx], centroid, scale, good
 
 
 def _det2(a, b, c):
-    """det[(a, 1), (b, 1), (c, 1)] for (2, B) points."""
+    """det[(a, 1), (b, 1), (c, 1)] for points [x, y]."""
     return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
 
 
-def _basis_map(p):
-    """(4, 2, B) points -> M (3, 3, B) mapping e1, e2, e3, (1, 1, 1) to the four homogeneous
-    points (up to scale), and the smallest |det| of the four point triples (B,)."""
+def _basis_map(xp, p):
+    """4 points -> M (3x3) mapping e1, e2, e3, (1, 1, 1) to the four homogeneous points (up to
+    scale), and the smallest |det| of the four point triples."""
     p0, p1, p2, p3 = p
     lam = [_det2(p3, p1, p2), _det2(p0, p3, p2), _det2(p0, p1, p3)]
     l3 = _det2(p0, p1, p2)
-    m = np.stack(
-        [
-            np.stack([lam[0] * p0[0], lam[1] * p1[0], lam[2] * p2[0]]),
-            np.stack([lam[0] * p0[1], lam[1] * p1[1], lam[2] * p2[1]]),
-            np.stack(lam),
-        ]
-    )
-    a = [np.abs(x) for x in lam + [l3]]
-    return m, np.minimum(np.minimum(a[0], a[1]), np.minimum(a[2], a[3]))
+    m = [[lam[0] * p0[0], lam[1] * p1[0], lam[2] * p2[0]], [lam[0] * p0[1], lam[1] * p1[1], lam[2] * p2[1]], lam]
+    a = [xp.abs(x) for x in lam + [l3]]
+    return m, xp.minimum(xp.minimum(a[0], a[1]), xp.minimum(a[2], a[3]))
 
 
-def _four_point(p, q):
-    """Homography through 4 correspondences q (goal) -> p (current), (4, 2, B) each: the null
-    vector of the 8 x 9 DLT system in closed form, H ~ M_p adj(M_q). Returns H (3, 3, B) up to
-    scale and the conditioning measure (B,)."""
-    mp, cond_p = _basis_map(p)
-    mq, cond_q = _basis_map(q)
-    c0, c1, c2 = mq[:, 0], mq[:, 1], mq[:, 2]
-    adj = np.stack([_cross(c1, c2), _cross(c2, c0), _cross(c0, c1)])
-    return _matmul(mp, adj), np.minimum(cond_p, cond_q)
+def _four_point(xp, p, q):
+    """Homography through 4 correspondences q (goal) -> p (current): the null vector of the 8 x 9
+    DLT system in closed form, H ~ M_p adj(M_q). Returns H (3x3) up to scale and the
+    conditioning measure."""
+    mp, cond_p = _basis_map(xp, p)
+    mq, cond_q = _basis_map(xp, q)
+    c0, c1, c2 = (_column(mq, j) for j in range(3))
+    adj = [_cross(c1, c2), _cross(c2, c0), _cross(c0, c1)]
+    return _matmul(mp, adj), xp.minimum(cond_p, cond_q)
 
 
 def _isotropy(p):
-    """4 det(C) / tr(C)^2 of the 2x2 scatter C of centred (N, 2, B) points: 1 for isotropic
-    points, 0 when they are all collinear."""
-    a = _sum0(p[:, 0] * p[:, 0])
-    b = _sum0(p[:, 0] * p[:, 1])
-    c = _sum0(p[:, 1] * p[:, 1])
+    """4 det(C) / tr(C)^2 of the 2x2 scatter C of N centred points: 1 for isotropic points, 0
+    when they are all collinear."""
+    a = _sum([pt[0] * pt[0] for pt in p])
+    b = _sum([pt[0] * pt[1] for pt in p])
+    c = _sum([pt[1] * pt[1] for pt in p])
     trace = a + c
     return 4.0 * (a * c - b * b) / (trace * trace)
 
 
-def _dlt_svd(p, q):
-    """Least-squares homography q (goal) -> p (current), (N, 2, B) each with N >= 5, from the SVD
-    of the 2N x 9 DLT system. Returns H (3, 3, B) up to scale and a conditioning measure (B,):
-    the smaller of sigma_8 / sigma_1 and the two images' ``_isotropy``."""
-    x, y = p[:, 0], p[:, 1]
-    xs, ys = q[:, 0], q[:, 1]
-    one, zero = np.ones_like(x), np.zeros_like(x)
-    row_u = np.stack([xs, ys, one, zero, zero, zero, -x * xs, -x * ys, -x], axis=-1)
-    row_v = np.stack([zero, zero, zero, xs, ys, one, -y * xs, -y * ys, -y], axis=-1)
-    a = np.moveaxis(np.concatenate([row_u, row_v], axis=0), -2, 0)  # (B, 2N, 9)
-    _, sv, vh = np.linalg.svd(a, full_matrices=False)
-    h = np.ascontiguousarray(np.moveaxis(vh[:, -1, :].reshape(-1, 3, 3), 0, -1))
-    return h, np.minimum(sv[:, 7] / sv[:, 0], np.minimum(_isotropy(p), _isotropy(q)))
+def _dlt_svd(xp, p, q):
+    """Least-squares homography q (goal) -> p (current), N >= 5 points each, from the SVD of the
+    2N x 9 DLT system (LAPACK, one matrix at a time whatever the batch). Returns H (3x3) up to
+    scale and a conditioning measure: the smaller of sigma_8 / sigma_1 and the two images'
+    ``_isotropy``."""
+    row_u = [[xs, ys, 1.0, 0.0, 0.0, 0.0, -x * xs, -x * ys, -x] for (x, _), (xs, ys) in zip(p, q)]
+    row_v = [[0.0, 0.0, 0.0, xs, ys, 1.0, -y * xs, -y * ys, -y] for (_, y), (xs, ys) in zip(p, q)]
+    _, sv, vh = np.linalg.svd(xp.stacked(row_u + row_v), full_matrices=False)  # (B, 2N, 9)
+    h = xp.unstacked(vh[:, -1, :].reshape(-1, 3, 3), 2)
+    sv = xp.unstacked(sv, 1)
+    return h, xp.minimum(sv[7] / sv[0], xp.minimum(_isotropy(p), _isotropy(q)))
+
+
+def _estimate(xp, f, f_star, focal, degeneracy_tol):
+    """estimate_homography on trees of N points [u, v] (px): returns H (3x3) and ok."""
+    ok = _all_finite(xp, *f) & _all_finite(xp, *f_star)
+    zeros = [[0.0, 0.0]] * len(f)
+    x = _div(xp.where(ok, f, zeros), focal)
+    xs = _div(xp.where(ok, f_star, zeros), focal)
+    p, cp, sp, good_p = _hartley(xp, x)
+    q, cq, sq, good_q = _hartley(xp, xs)
+    hn, cond = _four_point(xp, p, q) if len(f) == 4 else _dlt_svd(xp, p, q)
+    ok = ok & good_p & good_q & (cond > degeneracy_tol)
+
+    # H = Tp^-1 Hn Tq, T = [[s, 0, -s cx], [0, s, -s cy], [0, 0, 1]]
+    a = [[sq * r[0], sq * r[1]] for r in hn]
+    a = [[b0, b1, r[2] - cq[0] * b0 - cq[1] * b1] for r, (b0, b1) in zip(hn, a)]
+    h = [[e / sp + cp[0] * g for e, g in zip(a[0], a[2])], [e / sp + cp[1] * g for e, g in zip(a[1], a[2])], a[2]]
+
+    peak = _max_abs(xp, *h)
+    ok = ok & xp.isfinite(peak) & (peak > 0.0)
+    h = _div(h, xp.where(ok, peak, 1.0))
+    g0, g1, g2 = _jacobi(xp, _gram(h), vectors=False)
+    hi, mid = xp.maximum(xp.maximum(g0, g1), g2), _median3(xp, g0, g1, g2)
+    ok = ok & (mid > _RANK2_TOL * hi)
+    h = _div(h, xp.sqrt(xp.where(ok, mid, 1.0)))
+
+    score = _sum([_dot([pt[0], pt[1], 1.0], _matvec(h, [pts[0], pts[1], 1.0])) for pt, pts in zip(x, xs)])
+    ok = ok & xp.isfinite(score) & (score != 0.0)
+    h = xp.where(score < 0.0, _neg(h), h)
+    ok = ok & _all_finite(xp, *h)
+    return xp.where(ok, h, _EYE), ok
 
 
 def estimate_homography(f, f_star, focal_px=DEFAULT_FOCAL_PX, degeneracy_tol=DEFAULT_DEGENERACY_TOL):
@@ -358,42 +644,8 @@ def estimate_homography(f, f_star, focal_px=DEFAULT_FOCAL_PX, degeneracy_tol=DEF
         raise ValueError(f"f and f_star must have the same number of points, got {f.shape} and {f_star.shape}")
     focal = _check_focal(focal_px)
     batch = _broadcast_batch([("f", f, 2), ("f_star", f_star, 2)])
-    fc = _to_cols(f, batch, 2)  # (N, 2, B)
-    fsc = _to_cols(f_star, batch, 2)
-
-    with np.errstate(all="ignore"):
-        ok = np.isfinite(fc).all(axis=(0, 1)) & np.isfinite(fsc).all(axis=(0, 1))
-        x = _where(ok, fc, 0.0) / focal
-        xs = _where(ok, fsc, 0.0) / focal
-        p, cp, sp, good_p = _hartley(x)
-        q, cq, sq, good_q = _hartley(xs)
-        hn, cond = _four_point(p, q) if n_pts == 4 else _dlt_svd(p, q)
-        ok &= good_p & good_q & (cond > degeneracy_tol)
-
-        # H = Tp^-1 Hn Tq, T = [[s, 0, -s cx], [0, s, -s cy], [0, 0, 1]]
-        a0 = sq * hn[:, 0]
-        a1 = sq * hn[:, 1]
-        a2 = hn[:, 2] - cq[0] * a0 - cq[1] * a1
-        a = np.stack([a0, a1, a2], axis=1)
-        h = np.stack([a[0] / sp + cp[0] * a[2], a[1] / sp + cp[1] * a[2], a[2]])
-
-        peak = np.abs(h).reshape(9, -1).max(axis=0)
-        ok &= np.isfinite(peak) & (peak > 0.0)
-        h = h / _where(ok, peak, 1.0)
-        g0, g1, g2 = _jacobi(_gram(h), vectors=False)
-        hi, mid = np.maximum(np.maximum(g0, g1), g2), _median3(g0, g1, g2)
-        ok &= mid > _RANK2_TOL * hi
-        h = h / np.sqrt(_where(ok, mid, 1.0))
-
-        ones = np.ones((n_pts, 1) + x.shape[2:])
-        m = np.concatenate([x, ones], axis=1)
-        ms = np.concatenate([xs, ones], axis=1)
-        score = _sum0(_dot(m, _matvec(h, ms)))
-        ok &= np.isfinite(score) & (score != 0.0)
-        h = _where(score < 0.0, -h, h)
-        ok &= np.isfinite(h).all(axis=(0, 1))
-        h = _where(ok, h, _EYE[:, :, None])
-    return _from_cols(h, batch), ok.reshape(batch)
+    xp, (h, ok) = _run(_estimate, batch, [(f, 2), (f_star, 2)], focal, degeneracy_tol)
+    return xp.pack(h), xp.pack(ok, bool)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -426,6 +678,60 @@ class Decomposition:
         return self.rotation_only.shape
 
 
+def _decompose(xp, H, rotation_tol):
+    """decompose_homography on a matrix H: returns the 4 solutions R (3x3 each), t/d*, n, valid
+    (4 each) and rotation_only."""
+    ok = _all_finite(xp, *H)
+    h = xp.where(ok, H, _EYE)
+    peak = _max_abs(xp, *h)
+    ok = ok & (peak > 0.0)
+    h = _div(h, xp.where(ok, peak, 1.0))
+    w, v = _sorted_eigh(xp, _gram(h))
+    ok = ok & (w[1] > _RANK2_TOL * w[2])
+    g1 = xp.where(ok, w[1], 1.0)
+    h = _div(h, xp.sqrt(g1))
+    lo = xp.maximum((w[1] - w[0]) / g1, 0.0)  # 1 - s3^2
+    hi = xp.maximum((w[2] - w[1]) / g1, 0.0)  # s1^2 - 1
+    gap = lo + hi
+    # all singular values 1: a rotation if det H > 0; a reflection (a mirrored image) has no
+    # solution with t = 0, and its others (t/d* = -2 R n for any n) are undetermined
+    proper = _dot(_column(h, 0), _cross(_column(h, 1), _column(h, 2))) > 0.0
+    ok = ok & ((gap > rotation_tol) | proper)
+    rot = ok & (gap <= rotation_tol)
+    flat = xp.not_(ok) | rot
+    sa = xp.where(flat, 1.0, xp.sqrt(lo))
+    sb = xp.where(flat, 0.0, xp.sqrt(hi))
+    den = xp.where(flat, 1.0, xp.sqrt(gap))
+    v1, v2, v3 = _column(v, 2), _column(v, 1), _column(v, 0)
+
+    wa = _unit(xp, _matvec(h, v2))
+    rs, ts, ns = [], [], []
+    for sign in (1.0, -1.0):
+        u = [(sa * e1 + sign * (sb * e3)) / den for e1, e3 in zip(v1, v3)]
+        hu = _matvec(h, u)
+        wahu = _dot(wa, hu)
+        wb = _unit(xp, [e - wahu * a for e, a in zip(hu, wa)])
+        wc = _cross(wa, wb)
+        normal = _cross(v2, u)
+        r_k = [[a * x + b * y + c * z for x, y, z in zip(v2, u, normal)] for a, b, c in zip(wa, wb, wc)]
+        t_k = [e - g for e, g in zip(_matvec(h, normal), _matvec(r_k, normal))]
+        flip = xp.copysign(1.0, normal[2])
+        rs.append(r_k)
+        ts.append([e * flip for e in t_k])
+        ns.append([e * flip for e in normal])
+
+    r_all = [xp.where(rot, rs[0], r) for r in rs + rs]  # rotation only: solution 0 = (R, 0, e3) everywhere
+    t_all = [xp.where(flat, _ZERO3, t) for t in (ts[0], ts[1], _neg(ts[0]), _neg(ts[1]))]
+    n_all = [xp.where(flat, _E3, n) for n in (ns[0], ns[1], _neg(ns[0]), _neg(ns[1]))]
+    keep = [ok & _all_finite(xp, *r, t, n) for r, t, n in zip(r_all[:2], t_all[:2], n_all[:2])]
+    keep += keep  # solutions 2, 3 are 0, 1 with t and n negated: finite alike
+    valid = [keep[0]] + [k & xp.not_(rot) for k in keep[1:]]
+    r_all = [xp.where(k, r, _EYE) for k, r in zip(keep, r_all)]
+    t_all = [xp.where(k, t, _ZERO3) for k, t in zip(keep, t_all)]
+    n_all = [xp.where(k, n, _E3) for k, n in zip(keep, n_all)]
+    return r_all, t_all, n_all, valid, rot
+
+
 def decompose_homography(H, rotation_tol=DEFAULT_ROTATION_TOL):
     """Analytic decomposition of H = R + (t/d*) n^T (eq. 5 in this project's frames), 4 solutions.
 
@@ -449,64 +755,9 @@ def decompose_homography(H, rotation_tol=DEFAULT_ROTATION_TOL):
     """
     H = _as_array("H", H, (3, 3))
     batch = H.shape[:-2]
-    hc = _to_cols(H, batch, 2)
-    size = hc.shape[-1]
-    with np.errstate(all="ignore"):
-        ok = np.isfinite(hc).all(axis=(0, 1))
-        h = _where(ok, hc, _EYE[:, :, None])
-        peak = np.abs(h).reshape(9, -1).max(axis=0)
-        ok &= peak > 0.0
-        h = h / _where(ok, peak, 1.0)
-        w, v = _sorted_eigh(_gram(h))
-        ok &= w[1] > _RANK2_TOL * w[2]
-        g1 = _where(ok, w[1], 1.0)
-        h = h / np.sqrt(g1)
-        lo = np.maximum((w[1] - w[0]) / g1, 0.0)  # 1 - s3^2
-        hi = np.maximum((w[2] - w[1]) / g1, 0.0)  # s1^2 - 1
-        gap = lo + hi
-        # all singular values 1: a rotation if det H > 0; a reflection (a mirrored image) has no
-        # solution with t = 0, and its others (t/d* = -2 R n for any n) are undetermined
-        proper = _dot(h[:, 0], _cross(h[:, 1], h[:, 2])) > 0.0
-        ok &= (gap > rotation_tol) | proper
-        rot = ok & (gap <= rotation_tol)
-        flat = ~ok | rot
-        sa = _where(flat, 1.0, np.sqrt(lo))
-        sb = _where(flat, 0.0, np.sqrt(hi))
-        den = _where(flat, 1.0, np.sqrt(gap))
-        v1, v2, v3 = v[:, 2], v[:, 1], v[:, 0]
-
-        wa = _unit(_matvec(h, v2))
-        rs, ts, ns = [], [], []
-        for sign in (1.0, -1.0):
-            u = (sa * v1 + sign * (sb * v3)) / den
-            hu = _matvec(h, u)
-            wb = _unit(hu - _dot(wa, hu) * wa)
-            wc = _cross(wa, wb)
-            normal = _cross(v2, u)
-            r_k = _outer(wa, v2) + _outer(wb, u) + _outer(wc, normal)
-            t_k = _matvec(h, normal) - _matvec(r_k, normal)
-            flip = np.copysign(1.0, normal[2])
-            rs.append(r_k)
-            ts.append(t_k * flip)
-            ns.append(normal * flip)
-
-        r_all = np.stack(rs + rs)  # (4, 3, 3, B)
-        t_all = np.stack([ts[0], ts[1], -ts[0], -ts[1]])  # (4, 3, B)
-        n_all = np.stack([ns[0], ns[1], -ns[0], -ns[1]])
-        r_all = _where(rot, r_all[:1], r_all)  # rotation only: solution 0 = (R, 0, e3) everywhere
-        t_all = _where(flat, 0.0, t_all)
-        n_all = _where(flat, _E3[:, None], n_all)
-        keep = ok & np.isfinite(r_all).all(axis=(1, 2)) & np.isfinite(t_all).all(axis=1) & np.isfinite(n_all).all(axis=1)
-        valid = keep & np.stack([np.ones(size, dtype=bool), ~rot, ~rot, ~rot])
-        r_all = _where(keep[:, None, None], r_all, _EYE[:, :, None])
-        t_all = _where(keep[:, None], t_all, 0.0)
-        n_all = _where(keep[:, None], n_all, _E3[:, None])
+    xp, (r, t, n, valid, rot) = _run(_decompose, batch, [(H, 2)], rotation_tol)
     return Decomposition(
-        R=_from_cols(r_all, batch),
-        t_over_d=_from_cols(t_all, batch),
-        n=_from_cols(n_all, batch),
-        valid=_from_cols(valid, batch),
-        rotation_only=rot.reshape(batch),
+        R=xp.pack(r), t_over_d=xp.pack(t), n=xp.pack(n), valid=xp.pack(valid, bool), rotation_only=xp.pack(rot, bool)
     )
 
 
@@ -573,6 +824,32 @@ class HomographyState:
         )
 
 
+def _state_inputs(state):
+    # the previous solution is chosen from (np.where) and its normal read once: no copy of it
+    return [(state.n_prev, 1, False), (state.t_prev, 1, False), (state.R_prev, 2, False), (state.has_prev, 0)]
+
+
+def _select(xp, r_all, t_all, n_all, valid, rotation_only, m_star, n_prev, t_prev, r_prev, has_prev):
+    """select_solution on trees: the 4 solutions (R, t/d*, n, valid), rotation_only, the N goal
+    points m* and the state's fields. Returns R, t/d*, n, ok and the new state's fields."""
+    kept = []
+    for r, t, n, ok_k in zip(r_all, t_all, n_all, valid):
+        nm = [_dot(n, m) for m in m_star]
+        depth = [_dot(r[2], m) + t[2] * nm_i for m, nm_i in zip(m_star, nm)]
+        side = 1.0 + _dot(_matvec(r, n), t)
+        kept.append(ok_k & _all([x > 0.0 for x in nm]) & _all([x > 0.0 for x in depth]) & (side > 0.0))
+    n_ref = xp.where(has_prev, n_prev, _E3)
+    dist = [xp.where(k, 1.0 - _dot(n, n_ref), math.inf) for k, n in zip(kept, n_all)]
+    ok = _any(kept)
+    r, t, n = xp.choose(xp.argmin(dist), [list(s) for s in zip(r_all, t_all, n_all)])
+    r = xp.where(ok, r, _EYE)
+    t = xp.where(ok, t, _ZERO3)
+    n = xp.where(ok, n, _E3)
+    learn = ok & xp.not_(rotation_only)
+    new_state = (xp.where(learn, n, n_prev), xp.where(ok, t, t_prev), xp.where(ok, r, r_prev), has_prev | learn)
+    return r, t, n, ok, new_state
+
+
 def select_solution(dec, m_star, state):
     """Pick the physical solution of a decomposition; the previous iteration resolves the ambiguity
     (sec. 2.2).
@@ -607,36 +884,62 @@ def select_solution(dec, m_star, state):
     if _broadcast_batch([("decomposition R", dec.R, 3), ("m_star", m_star, 2)]) != batch:
         raise ValueError(f"m_star of shape {m_star.shape} does not broadcast to the batch shape {batch}")
 
-    r_all = _to_cols(dec.R, batch, 3)  # (4, 3, 3, B)
-    t_all = _to_cols(dec.t_over_d, batch, 2)  # (4, 3, B)
-    n_all = _to_cols(dec.n, batch, 2)
-    ms = _to_cols(m_star, batch, 2)[None]  # (1, N, 3, B)
-    size = ms.shape[-1]
-    with np.errstate(all="ignore"):
-        nm = _dot(n_all[:, None], ms)  # (4, N, B)
-        depth = _dot(r_all[:, None, 2], ms) + t_all[:, None, 2] * nm
-        side = 1.0 + _dot(_matvec(r_all, n_all), t_all)
-        kept = _to_cols(dec.valid, batch, 1) & (nm > 0.0).all(axis=1) & (depth > 0.0).all(axis=1) & (side > 0.0)
-        has_prev = state.has_prev.reshape(-1)
-        n_ref = _where(has_prev, _to_cols(state.n_prev, batch, 1), _E3[:, None])
-        dist = _where(kept, 1.0 - _dot(n_all, n_ref), np.inf)
-    k = np.argmin(dist, axis=0)
-    ok = kept.any(axis=0)
-    base = k * size + np.arange(size)
-    r = r_all.reshape(4, 9, size).transpose(1, 0, 2).reshape(9, 4 * size).take(base, axis=1).reshape(3, 3, size)
-    t = t_all.transpose(1, 0, 2).reshape(3, 4 * size).take(base, axis=1)
-    n = n_all.transpose(1, 0, 2).reshape(3, 4 * size).take(base, axis=1)
-    r = _where(ok, r, _EYE[:, :, None])
-    t = _where(ok, t, 0.0)
-    n = _where(ok, n, _E3[:, None])
+    inputs = [(dec.R, 3), (dec.t_over_d, 2), (dec.n, 2), (dec.valid, 1), (dec.rotation_only, 0), (m_star, 2)]
+    inputs += _state_inputs(state)
+    xp, selection = _run(_select, batch, inputs)
+    return _pack_selection(xp, selection)
 
-    r, t, n = _from_cols(r, batch), _from_cols(t, batch), _from_cols(n, batch)
-    ok = ok.reshape(batch)
-    learn = ok & ~dec.rotation_only
+
+def _pack_selection(xp, selection):
+    """_select's trees -> select_solution's arrays. A state field equal to the selection (the
+    same tree: the mask was uniform) is the same array, as np.where's operand was before."""
+    r, t, n, ok, (n_prev, t_prev, r_prev, has_prev) = selection
+    r_a, t_a, n_a = xp.pack(r), xp.pack(t), xp.pack(n)
     new_state = HomographyState(
-        n_prev=_where(learn[..., None], n, state.n_prev),
-        t_prev=_where(ok[..., None], t, state.t_prev),
-        R_prev=_where(ok[..., None, None], r, state.R_prev),
-        has_prev=state.has_prev | learn,
+        n_prev=n_a if n_prev is n else xp.pack(n_prev),
+        t_prev=t_a if t_prev is t else xp.pack(t_prev),
+        R_prev=r_a if r_prev is r else xp.pack(r_prev),
+        has_prev=xp.pack(has_prev, bool),
     )
-    return r, t, n, ok, new_state
+    return r_a, t_a, n_a, xp.pack(ok, bool), new_state
+
+
+# ---------------------------------------------------------------------------------------------
+# one control step
+
+
+def _step(xp, f, f_star, n_prev, t_prev, r_prev, has_prev, focal):
+    """homography_step on trees: the features f, f_star (N points [u, v], px) and the state's
+    fields. Returns H (3x3), ok_h, rho (N) and _select's result."""
+    h, ok_h = _estimate(xp, f, f_star, focal, DEFAULT_DEGENERACY_TOL)
+    m_star = [[u / focal, v / focal, 1.0] for u, v in f_star]  # normalised_points
+    selection = _select(xp, *_decompose(xp, h, DEFAULT_ROTATION_TOL), m_star, n_prev, t_prev, r_prev, has_prev)
+    return h, ok_h, [_dot(h[2], m) for m in m_star], selection  # rho: depth_ratio
+
+
+def homography_step(f, f_star, state, focal_px=DEFAULT_FOCAL_PX):
+    """The homography chain of one 2.5D / KD step in one pass, with the default tolerances:
+
+        H, ok_h = estimate_homography(f, f_star, focal_px)
+        m_star = normalised_points(f_star, focal_px)
+        selection = select_solution(decompose_homography(H), m_star, state)
+        rho = depth_ratio(H, m_star)
+
+    bit-identical to those calls (the same algorithms), without the arrays in between.
+    f, f_star: (..., N, 2) px, N >= 4, batch axes broadcasting to (...); state: ``HomographyState``
+    of batch shape (...).
+    Returns (H (..., 3, 3), ok_h (...), rho (..., N), selection = (R, t_over_d, n, ok, new_state)).
+    """
+    f = _as_array("f", f, (None, 2), min_points=4)
+    f_star = _as_array("f_star", f_star, (None, 2), min_points=4)
+    if f_star.shape[-2] != f.shape[-2]:
+        raise ValueError(f"f and f_star must have the same number of points, got {f.shape} and {f_star.shape}")
+    if not isinstance(state, HomographyState):
+        raise TypeError(f"state must be a HomographyState, got {type(state).__name__}")
+    focal = _check_focal(focal_px)
+    batch = _broadcast_batch([("f", f, 2), ("f_star", f_star, 2)])
+    if state.batch_shape != batch:
+        raise ValueError(f"state batch shape {state.batch_shape} must equal the features' {batch}")
+    inputs = [(f, 2), (f_star, 2)] + _state_inputs(state)
+    xp, (h, ok_h, rho, selection) = _run(_step, batch, inputs, focal)
+    return xp.pack(h), xp.pack(ok_h, bool), xp.pack(rho), _pack_selection(xp, selection)
