@@ -84,6 +84,23 @@ def test_interaction_matrix_matches_finite_differences_of_the_projection():
         np.testing.assert_allclose(L[:, :, dof], numeric, rtol=1e-5, atol=1e-4)
 
 
+def test_interaction_matrix_of_one_episode_is_its_row_of_a_batch_bit_for_bit():
+    """Batch one takes the Python-float path (a zero depth falls back to the array path's inf)."""
+    rng = np.random.default_rng(2)
+    f = rng.normal(size=(30, 5, 2)) * 100.0
+    f[1, 2] = 0.0
+    f[2, 0, 1] = -0.0
+    z = rng.uniform(0.3, 3.0, size=(30, 5))
+    z[3, 1], z[4, 0], z[5, 2] = 0.0, np.nan, -1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        L = interaction_matrix(f, z)
+        for i in range(len(f)):
+            for one in (interaction_matrix(f[i:i + 1], z[i:i + 1])[0], interaction_matrix(f[i], z[i])):
+                assert one.shape == L[i].shape and np.array_equal(one, L[i], equal_nan=True)
+                assert np.array_equal(np.signbit(one), np.signbit(L[i]))
+    assert np.isinf(L[3]).any()
+
+
 def test_interaction_matrix_rows_follow_the_point_order():
     f = np.array([[10.0, 20.0], [-30.0, 5.0]])
     L = interaction_matrix(f, np.array([1.0, 2.0]))

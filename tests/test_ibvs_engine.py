@@ -86,6 +86,33 @@ def test_lstsq_equals_the_pseudo_inverse_and_flags_rank_deficiency():
     assert np.all(np.isfinite(x))
 
 
+def same_bits(a, b):
+    return a.shape == b.shape and np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b))
+
+
+@pytest.mark.parametrize("k", [None, 2])
+def test_lstsq_on_one_episode_is_its_row_of_a_batch_bit_for_bit(k):
+    """A node's call (batch (1,) or ()) takes the Python-float path; it must be the vector path's result."""
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(40, 8, 6)) * rng.choice([1e-3, 1.0, 1e3], size=(40, 1, 1))
+    A[3, :, 4] = A[3, :, 1]  # rank deficient
+    A[4, 0, 0] = np.nan
+    A[5] = 0.0
+    b = rng.normal(size=(40, 8) if k is None else (40, k, 8))
+    b[6] = np.inf
+    with np.errstate(invalid="ignore"):  # inf - inf in the normal equations of the inf and NaN cases
+        x, ok = lstsq(A, b)
+    assert not ok[3:7].any() and ok[[0, 1, 2, 7]].all()
+    for i in range(len(A)):
+        x1, ok1 = lstsq(A[i:i + 1], b[i:i + 1])
+        x0, ok0 = lstsq(A[i], b[i])
+        assert same_bits(x1[0], x[i]) and same_bits(x0, x[i]) and ok1.shape == (1,) and ok0.shape == ()
+        assert ok1[0] == ok0 == ok[i]
+    if k is None:
+        x1, ok1 = lstsq(A[:1], b[0])  # A's and b's batch shapes broadcast to one episode
+        assert same_bits(x1[0], x[0]) and ok1[0]
+
+
 def episode_batch(n_trials=4):
     """A mixed batch: several tasks, noise levels and trials, as one engine call."""
     specs = [(t, v, n, k) for t, v in (("t1", 90), ("t2", -0.5), ("t3", 30), ("t4", 40))

@@ -6,6 +6,8 @@ camera optical frame (x right, y down, z forward). The image plane is unbounded.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 FOCAL_PX = 780.0
@@ -43,8 +45,24 @@ def interaction_matrix(f: np.ndarray, z: np.ndarray, focal_px: float | np.ndarra
     u, v = f[..., 0], f[..., 1]
     shape = np.broadcast_shapes(u.shape, z.shape, lam.shape)
     u, v, z = np.broadcast_to(u, shape), np.broadcast_to(v, shape), np.broadcast_to(z, shape)
+    if math.prod(shape[:-1]) == 1:  # one episode (a node's call): the same operations on Python floats
+        try:
+            rows = _interaction_rows(u.ravel().tolist(), v.ravel().tolist(), z.ravel().tolist(), float(lam.ravel()[0]))
+            return np.array(rows).reshape(shape[:-1] + (2 * shape[-1], 6))
+        except ZeroDivisionError:  # numpy gives inf there: take the array path
+            pass
     lam = np.broadcast_to(lam, shape)
     zero = np.zeros(shape)
     row_u = np.stack([-lam / z, zero, u / z, u * v / lam, -(lam**2 + u**2) / lam, v], -1)
     row_v = np.stack([zero, -lam / z, v / z, (lam**2 + v**2) / lam, -u * v / lam, -u], -1)
     return np.stack([row_u, row_v], -2).reshape(shape[:-1] + (2 * shape[-1], 6))
+
+
+def _interaction_rows(u: list, v: list, z: list, lam: float) -> list:
+    """The rows of ``interaction_matrix`` for one episode, on Python floats, bit-identical to the
+    array expressions (numpy's x**2 is x * x)."""
+    rows = []
+    for ui, vi, zi in zip(u, v, z):
+        rows.append([-lam / zi, 0.0, ui / zi, ui * vi / lam, -(lam * lam + ui * ui) / lam, vi])
+        rows.append([0.0, -lam / zi, vi / zi, (lam * lam + vi * vi) / lam, -ui * vi / lam, -ui])
+    return rows

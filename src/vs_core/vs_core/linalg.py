@@ -33,32 +33,36 @@ def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = RCOND) -> tuple[np.ndarra
     multi = b.ndim == A.ndim
     n_rhs = b.shape[-2] if multi else 1
     batch = np.broadcast_shapes(A.shape[:-2], b.shape[:-2] if multi else b.shape[:-1])
-    # Batch-last copies: every product below is a contiguous vector operation over episodes.
-    At = np.moveaxis(np.broadcast_to(A, batch + (m, n)).reshape(-1, m, n), 0, -1).copy()
-    bt = np.moveaxis(np.broadcast_to(b if multi else b[..., None, :], batch + (n_rhs, m)).reshape(-1, n_rhs, m), 0, -1).copy()  # (k, m, B)
-    bt = np.swapaxes(bt, 0, 1)  # (m, k, B)
-    if At.shape[-1] == 1:
-        # One episode (a node's call): the same operations in the same order on Python floats,
-        # bit-identical to the vector path and ~20x faster than numpy on length-1 arrays.
-        cols = At[..., 0].T.tolist()
-        rhs = bt[..., 0].T.tolist()
-        M = [[_dot(cols[i], cols[j]) if j <= i else None for j in range(n)] for i in range(n)]
-        ys = [[_dot(cols[i], r) for i in range(n)] for r in rhs]
-        scale = max(M[i][i] for i in range(n))
-        ok = all(math.isfinite(M[i][i]) for i in range(n)) and scale > 0 and all(math.isfinite(v) for y in ys for v in y)
-        L, ok = _cholesky(M, ok, rcond * (scale if ok else 1.0), lambda c, a, b: a if c else b, math.sqrt)
-        x = np.array([_substitute(L, y) for y in ys]).T[:, :, None]  # (n, k, 1)
-        ok = np.array([ok])
+    A = np.broadcast_to(A, batch + (m, n))
+    b = np.broadcast_to(b if multi else b[..., None, :], batch + (n_rhs, m))
+    if math.prod(batch) == 1:
+        x, ok = _lstsq_one(A.reshape(m, n).T.tolist(), b.reshape(n_rhs, m).tolist(), rcond)
+        x, ok = np.array(x).reshape(batch + (n_rhs, n)), np.full(batch, ok)
     else:
+        # Batch-last copies: every product below is a contiguous vector operation over episodes.
+        At = np.moveaxis(A.reshape(-1, m, n), 0, -1).copy()  # (m, n, B)
+        bt = np.swapaxes(np.moveaxis(b.reshape(-1, n_rhs, m), 0, -1), 0, 1).copy()  # (m, k, B)
         M = [[_dot(At[:, i], At[:, j]) if j <= i else None for j in range(n)] for i in range(n)]
         y = [_dot(At[:, i], bt) for i in range(n)]
         scale = np.max(np.stack([M[i][i] for i in range(n)]), axis=0)
         ok = np.isfinite(scale) & (scale > 0) & np.all(np.isfinite(np.stack(y)), axis=(0, 1))
         L, ok = _cholesky(M, ok, rcond * np.where(ok, scale, 1.0), np.where, np.sqrt)
-        x = np.stack(_substitute(L, y))
-    x = np.where(ok, x, 0.0)  # (n, k, B)
-    x = np.moveaxis(x, (0, 1), (-1, -2)).reshape(batch + (n_rhs, n))
-    return (x if multi else x[..., 0, :]), ok.reshape(batch)
+        x = np.where(ok, np.stack(_substitute(L, y)), 0.0)  # (n, k, B)
+        x, ok = np.moveaxis(x, (0, 1), (-1, -2)).reshape(batch + (n_rhs, n)), ok.reshape(batch)
+    return (x if multi else x[..., 0, :]), ok
+
+
+def _lstsq_one(cols: list, rhs: list, rcond: float) -> tuple[list, bool]:
+    """One episode (a node's call) on Python floats: columns of A (n lists of m), right-hand sides
+    (k lists of m) -> (x as k lists of n, ok). The vector path's operations in the same order, so
+    bit-identical to it, and ~20x faster than numpy on length-1 arrays."""
+    n = len(cols)
+    M = [[_dot(cols[i], cols[j]) if j <= i else None for j in range(n)] for i in range(n)]
+    ys = [[_dot(cols[i], r) for i in range(n)] for r in rhs]
+    scale = max(M[i][i] for i in range(n))
+    ok = all(math.isfinite(M[i][i]) for i in range(n)) and scale > 0 and all(math.isfinite(v) for y in ys for v in y)
+    L, ok = _cholesky(M, ok, rcond * (scale if ok else 1.0), lambda c, a, b: a if c else b, math.sqrt)
+    return ([_substitute(L, y) for y in ys] if ok else [[0.0] * n for _ in ys]), ok
 
 
 def _cholesky(M, ok, floor, where, sqrt):
