@@ -127,12 +127,17 @@ def test_image_loop_with_pixel_noise_and_blur_converges(method, ros_domain_id):
     assert result.row["iterations"] <= 1.05 * max(r["iterations"] for r in envelope)
 
 
-def test_an_episode_whose_marker_is_out_of_view_ends_with_no_features(ros_domain_id):
+def test_an_episode_whose_marker_is_out_of_view_ends_with_no_features(ros_domain_id, tmp_path):
     """t3 at 40 deg: the target is 650 px off the axis, beyond the 1024 px sensor's edge, from the
     start. The detector reports it, publishes nothing, and the episode ends at measurement 0 with
-    halt reason no_features instead of waiting for features forever."""
-    result = run_episode(ImageEpisode("ibvs", "t3", 40.0, controller=UNSATURATED), timeout_s=30.0)
+    halt reason no_features (in the row and in the bag's EpisodeResult) instead of waiting forever."""
+    import bag_oracle
+
+    result = run_episode(ImageEpisode("ibvs", "t3", 40.0, controller=UNSATURATED), timeout_s=30.0,
+                         bag_dir=str(tmp_path / "bags"))
     assert result.row["halt_reason"] == "no_features"
+    (bag,) = (tmp_path / "bags").iterdir()
+    assert bag_oracle.recorded_result(bag_oracle.read_bag(bag))["halt_reason"] == "no_features"
     assert result.row["iterations"] == 0
     assert result.detector_codes[0][0] == 0 and result.detector_codes[0][1] != 0
     assert len(result.features_measured) == 0

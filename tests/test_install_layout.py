@@ -17,7 +17,7 @@ import pytest
 
 from ros_helpers import Stepper, private_context
 
-SERVICES = {"/start_episode": ["vs_interfaces/srv/StartEpisode"], "/abort_episode": ["std_srvs/srv/Trigger"]}
+SERVICES = {"/start_episode": ["vs_interfaces/srv/StartEpisode"], "/abort_episode": ["vs_interfaces/srv/AbortEpisode"]}
 EXECUTABLES = {
     ("vs_controllers", "ibvs_node"): "/ibvs_node/status",
     ("vs_controllers", "vs25d_node"): "/vs25d_node/status",

@@ -235,3 +235,35 @@ def test_a_fixed_rate_episode_on_the_wall_clock_ends_with_its_result(context, tm
     bag = replay.read_bag(tmp_path / "bags" / bag_name("ibvs", "t3", 20.0, 0.0, "true", 0))
     assert "/clock" not in bag and len(bag["/features"]) == result.iterations + 1
     assert replay.recompute(bag) == replay.recorded_result(bag)
+
+
+def test_abort_episode_ends_it_with_the_reason_given(context, tmp_path):
+    """abort_episode (vs_interfaces/AbortEpisode): an unknown reason is refused and the episode goes on;
+    no_features ends it there, in the result and in its bag; with nothing running it says so."""
+    from vs_interfaces.srv import AbortEpisode
+
+    g = Graph(context, tmp_path / "bags", controller=False)  # nobody answers: the episode waits at measurement 0
+    abort = g.probe.create_client(AbortEpisode, contract.ABORT_EPISODE)
+
+    def call(reason):
+        future = abort.call_async(AbortEpisode.Request(reason=reason))
+        g.step.until(future.done, what="abort response")
+        return future.result()
+
+    try:
+        g.step.until(abort.service_is_ready, what="abort_episode service")
+        assert not call("").success  # nothing running yet
+        future = g.start.call_async(StartEpisode.Request(episode=2, method="ibvs", task="t1", value=30.0, noise_px=0.0,
+                                                         depth_mode="true", trial=0, base_seed=0, seed=1, max_iterations=50))
+        g.step.until(lambda: future.done() and g.metrics._record is not None and g.metrics._record.metrics is not None
+                     and g.metrics._record.metrics.iteration == 0, what="measurement 0 observed")
+        refused = call("asleep")
+        assert not refused.success and "node_died" in refused.message and "no_features" in refused.message
+        assert not g.metrics.results
+        assert call(AbortEpisode.Request.NO_FEATURES).success
+        g.step.until(lambda: g.seen["/episode_result"], what="episode result")
+    finally:
+        g.close()
+    assert (g.metrics.results[-1].halt_reason, g.metrics.results[-1].iterations) == ("no_features", 0)
+    bag = replay.read_bag(tmp_path / "bags" / bag_name("ibvs", "t1", 30.0, 0.0, "true", 0))
+    assert replay.recorded_result(bag)["halt_reason"] == "no_features"

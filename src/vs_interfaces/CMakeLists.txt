@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/EpisodeProgress.msg"
   "msg/DetectorStatus.msg"
   "srv/StartEpisode.srv"
+  "srv/AbortEpisode.srv"
   DEPENDENCIES std_msgs
 )
 

@@ -30,6 +30,7 @@ class Halt(enum.IntEnum):
     HOMOGRAPHY_FAILED = 8
     NO_VALID_DECOMPOSITION = 9
     NODE_DIED = 10
+    NO_FEATURES = 11
 
     @property
     def label(self) -> str:

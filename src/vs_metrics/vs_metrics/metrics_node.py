@@ -26,8 +26,8 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo
-from std_srvs.srv import Trigger
 from vs_interfaces.msg import ControllerStatus, EpisodeInfo, EpisodeProgress, EpisodeResult, FeaturePoints
+from vs_interfaces.srv import AbortEpisode
 
 from vs_core.halt import Halt
 from vs_graph import contract, wire
@@ -39,6 +39,8 @@ from vs_metrics.bag import EpisodeBag, bag_name, ros_type_name
 from vs_metrics.episode import EpisodeMetrics, episode_criteria
 
 SPECS = load_spec("vs_metrics", "parameters.yaml")
+ABORT_REASONS = {h.label: h for h in (Halt.NODE_DIED, Halt.NO_FEATURES)}
+"""The halt reasons abort_episode takes (vs_interfaces/AbortEpisode)."""
 MAX_BUFFERED = 4096
 """Messages kept per stream while waiting for the rest of their measurement (or for their episode)."""
 TYPES = {"episode": EpisodeInfo, "goal": FeaturePoints, "camera_info": CameraInfo, "features": FeaturePoints,
@@ -61,7 +63,7 @@ class Record:
 
 
 class MetricsNode(Node):
-    """Parameters: parameters.yaml. Service abort_episode ends the running episode as node_died."""
+    """Parameters: parameters.yaml. Service abort_episode ends the running episode (node_died, no_features)."""
 
     def __init__(self, name: str = "metrics_node", **node_kwargs):
         super().__init__(name, **node_kwargs)
@@ -102,7 +104,7 @@ class MetricsNode(Node):
         self._topic = {kind: sub.topic_name for kind, sub in subs.items()}
         self._topic["progress"] = self._progress_pub.topic_name
         self._topic["result"] = self._result_pub.topic_name
-        self.create_service(Trigger, contract.ABORT_EPISODE, self._on_abort)
+        self.create_service(AbortEpisode, contract.ABORT_EPISODE, self._on_abort)
         self.get_logger().info(f"up: bags {'in ' + str(self.bag_dir.resolve()) if cfg['record'] else 'off'}")
 
     # --- inputs -----------------------------------------------------------------------------------
@@ -287,19 +289,24 @@ class MetricsNode(Node):
             have.update(camera_pose=true[0].stamp in self._stamped["pose"], clock=true[0].stamp in self._stamped["clock"])
         return f"waiting for measurement {k + 1}: missing " + ", ".join(kind for kind, ok in have.items() if not ok)
 
-    def _on_abort(self, request: Trigger.Request, response: Trigger.Response):
+    def _on_abort(self, request: AbortEpisode.Request, response: AbortEpisode.Response):
+        reason = ABORT_REASONS.get(request.reason or AbortEpisode.Request.NODE_DIED)
         rec = self._record
+        if reason is None:
+            response.success = False
+            response.message = f"unknown reason {request.reason!r}; allowed: {', '.join(ABORT_REASONS)}"
+            return response
         if rec is None or rec.done:
             response.success, response.message = False, "no episode is running"
             return response
         if rec.metrics is None:  # nothing measured yet (no goal or camera_info either)
             rec.metrics = EpisodeMetrics(episode_criteria(rec.info), np.zeros((0, 2)))
-        self.get_logger().warning(f"episode {rec.info.episode} aborted as node_died; {self._pending(rec)}")
+        self.get_logger().warning(f"episode {rec.info.episode} aborted as {reason.label}; {self._pending(rec)}")
         if rec.measurement:
             self._commit(rec)
-        rec.metrics.end(Halt.NODE_DIED)
+        rec.metrics.end(reason)
         self._finish(rec)
-        response.success, response.message = True, f"episode {rec.info.episode} ended: node_died"
+        response.success, response.message = True, f"episode {rec.info.episode} ended: {reason.label}"
         return response
 
     def close(self) -> None:

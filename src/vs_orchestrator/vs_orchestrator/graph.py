@@ -375,13 +375,13 @@ class _Worker:
 
     def _abort(self, index: int, ep: Episode, dead: list[NodeProcess]) -> dict:
         """The node_died row of episode ``index``: the metrics node's, when it is alive."""
-        from std_srvs.srv import Trigger
+        from vs_interfaces.srv import AbortEpisode
 
         metrics = self.procs.get("metrics")
         if metrics is not None and metrics.alive and all(p is not metrics for p in dead):
             try:
                 ignore = tuple(role for role, p in self.procs.items() if not p.alive)
-                future = self.abort_client.call_async(Trigger.Request())
+                future = self.abort_client.call_async(AbortEpisode.Request(reason=AbortEpisode.Request.NODE_DIED))
                 self._spin_until(future.done, ABORT_TIMEOUT_S, "abort_episode", ignore)
                 if future.result().success or index in self.results:
                     self._spin_until(lambda: index in self.results, ABORT_TIMEOUT_S, "node_died result", ignore)
@@ -411,10 +411,9 @@ class _Worker:
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
-        from std_srvs.srv import Trigger
         from vs_graph import contract
         from vs_interfaces.msg import EpisodeResult
-        from vs_interfaces.srv import StartEpisode
+        from vs_interfaces.srv import AbortEpisode, StartEpisode
 
         r = self.run
         context = Context()
@@ -425,7 +424,7 @@ class _Worker:
         self._status_sub = None
         try:
             self.start_client = self.node.create_client(StartEpisode, contract.START_EPISODE)
-            self.abort_client = self.node.create_client(Trigger, contract.ABORT_EPISODE)
+            self.abort_client = self.node.create_client(AbortEpisode, contract.ABORT_EPISODE)
             self.node.create_subscription(EpisodeResult, contract.EPISODE_RESULT, self._on_result, contract.RESULTS)
             index = None
             while not r.stop.is_set():

@@ -18,7 +18,7 @@ controller and metrics nodes in one executor stepped with ``spin_once``, the sim
 controllers on simulated time) or at a fixed rate on the wall clock. The metrics node measures the
 episode exactly as in the graph engine. When the detector gives no features for a measurement, the
 metrics node would wait for them forever: the episode is then ended through its abort_episode
-service and reported with halt reason ``no_features``. It is how ``vs-orchestrate episode
+service with halt reason ``no_features`` (in its result and its bag). It is how ``vs-orchestrate episode
 --features image`` runs, and the harness of the image-loop tests and benchmark.
 """
 
@@ -50,7 +50,6 @@ topic remappings (from -> to) and parameters."""
 UNSATURATED = {"max_linear_speed": math.inf, "max_angular_speed": math.inf}
 """Controller speed limits off, as the graph engine runs them (the batch engine has none)."""
 
-NO_FEATURES = "no_features"
 """Halt label of an image-path episode whose detector gave no features for a measurement (the marker
 left the image or was lost): the lockstep loop cannot go on without a twist for it. Not a label of
 vs_core.halt.Halt."""
@@ -216,17 +215,17 @@ class _Harness:
         from geometry_msgs.msg import PoseStamped
         from std_srvs.srv import Trigger
         from vs_interfaces.msg import ControllerStatus, DetectorStatus, EpisodeResult, FeaturePoints
-        from vs_interfaces.srv import StartEpisode
+        from vs_interfaces.srv import AbortEpisode, StartEpisode
 
         from vs_graph import contract
 
         self.ep = ep
         self.node = n = rclpy.create_node("image_loop_harness", context=context)
-        self._types = {"start": StartEpisode, "trigger": Trigger, "controller": ControllerStatus,
+        self._types = {"start": StartEpisode, "trigger": Trigger, "abort": AbortEpisode, "controller": ControllerStatus,
                        "detector": DetectorStatus}
         self._start = n.create_client(StartEpisode, contract.START_EPISODE)
         self._stop = n.create_client(Trigger, contract.STOP_EPISODE)
-        self._abort = n.create_client(Trigger, contract.ABORT_EPISODE)
+        self._abort = n.create_client(AbortEpisode, contract.ABORT_EPISODE)
         self.measured, self.true, self.poses = {}, {}, {}
         self.detector_codes = []
         self.controller_ready = False
@@ -291,7 +290,8 @@ class _Harness:
     def abort(self, executor, timeout_s: float) -> None:
         """End the episode at the measurement the detector lost: the metrics node closes it."""
         self.aborting = True
-        self._call(executor, self._abort, self._types["trigger"].Request(), timeout_s)
+        abort = self._types["abort"]
+        self._call(executor, self._abort, abort.Request(reason=abort.Request.NO_FEATURES), timeout_s)
         if not self.ep.lockstep:
             self.stop(executor, timeout_s)
 
@@ -335,7 +335,7 @@ class _Harness:
         row = {"method": self.ep.method, "task": self.ep.task, "value": self.ep.value, "depth_mode": self.ep.depth_mode}
         row.update({name: getattr(r, name) for name in METRICS})
         row["iterations"] = int(row["iterations"])
-        row["halt_reason"] = NO_FEATURES if self.lost is not None and r.halt_reason == "node_died" else r.halt_reason
+        row["halt_reason"] = r.halt_reason
         K = row["iterations"] + 1 if self.lost is None else self.lost
         K = min(K, len(self.measured), len(self.true))
         poses = np.array([self.poses[self.true[k][1]] for k in range(K)])

@@ -38,7 +38,7 @@ from vs_orchestrator.document import Bullets, Heading, Image, Para, Table, linke
 REPORT, ATLAS, FIGURES, ABLATIONS = "report", "atlas", "figures", "ablations"
 ABLATION_INFO = "ablation.json"
 FAILURE_REASONS = ("diverged_retreat", "diverged_depth", "diverged_fov", "singular_jacobian", "homography_failed",
-                   "no_valid_decomposition", "node_died")
+                   "no_valid_decomposition", "node_died", "no_features")
 
 
 @dataclasses.dataclass(frozen=True)
