@@ -66,9 +66,8 @@ class Episode:
     twist: np.ndarray | None = None
     verdict: int = -1
     """The last measurement the metrics node said `running` of."""
-    messages: list = field(default_factory=list)
     recent: collections.deque = field(default_factory=collections.deque)
-    """(k, messages) of the measurements the metrics node may still need (lockstep), oldest first."""
+    """(k, messages) of the last published measurements the metrics node may still need, oldest first."""
     published_at: float = 0.0
     twist_at: float = 0.0
     progress_at: float = 0.0
@@ -197,7 +196,6 @@ class SimNode(Node):
         T = ep.T[0]
         messages.append((self._pose_pub, wire.encode_pose(stamp, self.cfg["world_frame"], T[:3, 3].tolist(),
                                                           quaternion_from_matrix(T[:3, :3]))))
-        ep.messages = messages
         ep.recent.append((ep.k, messages))
         self._send(messages)
         if self.lockstep:  # the next draw does not depend on the twist: take it while the controller works
@@ -290,7 +288,7 @@ class SimNode(Node):
         ep = self.episode
         if ep is None or not ep.running:
             return
-        if not ep.messages:  # measurement 0
+        if not ep.recent:  # measurement 0
             self._publish_measurement(ep.stamp0)
             return
         twist = np.zeros(6)
