@@ -65,7 +65,7 @@ $(VENV)/bin/vs-orchestrate: Makefile | $(PYTHON)
 	$(call wrapper,vs_orchestrator.cli)
 
 $(VENV)/bin/vs-bag: Makefile | $(PYTHON)
-	$(call wrapper,vs_orchestrator.bag_cli)
+	$(call wrapper,vs_bag.cli)
 
 # Re-pin the whole venv after changing requirements.in and installing it into .venv.
 lock: | $(PYTHON)

@@ -39,12 +39,12 @@ use0 = resource.getrusage(resource.RUSAGE_SELF)
 cpu0 = use0.ru_utime + use0.ru_stime
 t0 = time.perf_counter()
 if mode == "export":
-    from vs_orchestrator.bag_cli import main
+    from vs_bag.cli import main
     code = main(["export", bag, "--out", out])
     assert code == 0, code
 elif mode == "read":
-    from vs_orchestrator.bagread import find_bags
-    from vs_orchestrator.bagsteps import EpisodeStream, Steps
+    from vs_bag.read import find_bags
+    from vs_bag.steps import EpisodeStream, Steps
     rows = 0
     for b in find_bags(bag):
         for ev in EpisodeStream(b):
@@ -85,7 +85,8 @@ def main() -> int:
     if args.quick:
         args.episodes, args.steps = 4, 3000
 
-    from vs_orchestrator.bagsynth import write_stream
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the synthetic-bag writer is test code
+    from bagsynth import write_stream
 
     tmp = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_bag_"))
     tmp.mkdir(parents=True, exist_ok=True)

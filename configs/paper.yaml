@@ -1,4 +1,4 @@
-# The paper's grid (section 5, SPEC.md): all four methods, all four tasks on their default grids,
+# The paper's grid (section 5, docs/spec.md): all four methods, all four tasks on their default grids,
 # noise 0..0.8 px with 100 trials per noisy cell, all three depth modes (~332,000 episodes).
 # `vs-orchestrate sweep --config configs/paper.yaml --out results/paper` (resumable; then the report).
 name: paper

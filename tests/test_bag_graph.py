@@ -24,7 +24,7 @@ from vs_core.halt import HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
 from vs_orchestrator import graph
-from vs_orchestrator.bagsynth import typestore
+from bagsynth import typestore
 from vs_orchestrator.config import Episode
 
 from bag_helpers import run_vs_bag

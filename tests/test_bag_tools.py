@@ -6,7 +6,6 @@ test_bag_graph.py.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -17,12 +16,12 @@ import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
 from vs_core.scene import Scene
-from vs_orchestrator import bag_cli, bagtools
-from vs_orchestrator.bagread import ALL, BagError, BagReader, find_bags
-from vs_orchestrator.bagsteps import EpisodeStream, Steps
+from vs_bag import cli as bag_cli
+from vs_bag.read import ALL, BagReader, find_bags
+from vs_bag.steps import EpisodeStream
 from vs_graph.convert import Intrinsics
-from vs_orchestrator.bagsynth import CAMERA_TOPICS, SynthWriter, typestore, write_stream
-from vs_orchestrator.cdr import Program
+from bagsynth import CAMERA_TOPICS, SynthWriter, typestore, write_stream
+from vs_bag.cdr import Program
 from vs_orchestrator.config import Episode
 
 from bag_helpers import run_vs_bag
@@ -249,7 +248,7 @@ def test_bad_inputs_give_one_line_naming_the_file_and_exit_2(tmp_path):
 
 MEASURE = r"""
 import resource, sys
-from vs_orchestrator.bag_cli import main
+from vs_bag.cli import main
 code = main(["export", sys.argv[1], "--out", sys.argv[2]])
 print(code, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 """
@@ -333,7 +332,7 @@ def test_export_is_one_tidy_row_per_measurement(synth, tmp_path, capsys):
 
 
 def test_plot_draws_labelled_figures_of_each_episode(synth, tmp_path, capsys):
-    from vs_orchestrator import bagplot
+    from vs_bag import plot as bagplot
 
     path, rows = synth
     code, out, err = cli(capsys, "plot", path, "--episode", 1, "--out", tmp_path / "figs")
@@ -356,7 +355,7 @@ def test_plot_draws_labelled_figures_of_each_episode(synth, tmp_path, capsys):
 
 
 def test_decimation_keeps_plots_bounded(monkeypatch):
-    from vs_orchestrator import bagplot
+    from vs_bag import plot as bagplot
 
     monkeypatch.setattr(bagplot, "MAX_SAMPLES", 100)
     d = bagplot._Decimated()

@@ -4,16 +4,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vs_orchestrator import batch, claims, tables
-from vs_orchestrator.claims import CLAIMS, Check, Finding, evaluate
+from vs_core.engine import RESULT_COLUMNS
+from vs_report import claims, tables
+from vs_report.claims import CLAIMS, Check, Finding, evaluate
 
 
 def episodes_table(rows):
-    """A per-episode table (batch.COLUMNS) from dicts giving method, task, value, metrics; defaults fill the rest."""
+    """A per-episode table (RESULT_COLUMNS) from dicts giving method, task, value, metrics; defaults fill the rest."""
     base = {"noise_px": 0.0, "depth_mode": "true", "trial": 0, "seed": 0, "iterations": 40, "final_error_px": 0.9,
             "final_error_true_px": 0.9, "max_feature_excursion_px": 60.0, "max_camera_excursion_m": 0.01,
             "max_camera_rotation_deg": 10.0, "halt_reason": "success"}
-    return pd.DataFrame([{**base, **r} for r in rows], columns=list(batch.COLUMNS))
+    return pd.DataFrame([{**base, **r} for r in rows], columns=list(RESULT_COLUMNS))
 
 
 def cells_of(rows):

@@ -11,7 +11,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from vs_core.engine import RESULT_COLUMNS
 from vs_core.control import LAWS
 from vs_core.halt import HaltCriteria
 import bag_oracle as replay
@@ -65,7 +65,7 @@ def test_graph_engine_matches_the_batch_engine_for_every_method(tmp_path):
                                  on_event=lambda w, e, d: started.append((w, d["processes"])) if e == "started" else None)
     rows = graph.run_episodes(episodes, 11, options=options)
     ref = batch.run_episodes(episodes, 11)
-    assert [tuple(r[k] for k in batch.COLUMNS[:7]) for r in rows] == [tuple(r[k] for k in batch.COLUMNS[:7]) for r in ref]
+    assert [tuple(r[k] for k in RESULT_COLUMNS[:7]) for r in rows] == [tuple(r[k] for k in RESULT_COLUMNS[:7]) for r in ref]
     mismatches = [(ep, g["iterations"], b["iterations"], g["halt_reason"], b["halt_reason"])
                   for ep, g, b in zip(episodes, rows, ref)
                   if (g["iterations"], g["halt_reason"]) != (b["iterations"], b["halt_reason"])]
@@ -162,9 +162,9 @@ def test_cli_sweep_and_episode_with_the_graph_engine(tmp_path):
                    check=True, capture_output=True, timeout=120, cwd=tmp_path)
     batch_rows = pd.read_csv(tmp_path / "batch" / "results.csv", dtype={"depth_mode": str})
     assert list(graph_rows.columns) == list(batch_rows.columns)
-    assert list(batch.COLUMNS) == [c for c in graph_rows.columns if c in batch.COLUMNS]
-    pd.testing.assert_frame_equal(graph_rows[list(batch.COLUMNS[:7]) + ["iterations", "halt_reason"]],
-                                  batch_rows[list(batch.COLUMNS[:7]) + ["iterations", "halt_reason"]])
+    assert list(RESULT_COLUMNS) == [c for c in graph_rows.columns if c in RESULT_COLUMNS]
+    pd.testing.assert_frame_equal(graph_rows[list(RESULT_COLUMNS[:7]) + ["iterations", "halt_reason"]],
+                                  batch_rows[list(RESULT_COLUMNS[:7]) + ["iterations", "halt_reason"]])
     assert np.max(np.abs(graph_rows[list(METRICS)].to_numpy() - batch_rows[list(METRICS)].to_numpy())) <= 1e-9
     assert len(list((out / "bags").iterdir())) == 4
     assert node_processes_under(tmp_path) == []

@@ -1,4 +1,4 @@
-"""Halt criteria on crafted trajectories (SPEC.md "Halt criteria"), and the metrics."""
+"""Halt criteria on crafted trajectories (docs/spec.md "Halt criteria"), and the metrics."""
 
 import numpy as np
 import pytest

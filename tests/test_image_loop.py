@@ -32,6 +32,7 @@ import math
 import numpy as np
 import pytest
 
+from vs_core.engine import RESULT_COLUMNS
 from vs_core.geometry import rotation_angle
 from vs_orchestrator import batch
 from vs_orchestrator.config import Episode
@@ -152,7 +153,7 @@ def test_vs_orchestrate_episode_on_the_image_path(capsys):
             "--json"]
     assert main(base) == 0
     row = json.loads(capsys.readouterr().out)
-    assert list(row) == [c for c in batch.COLUMNS if c != "trial"] + ["steps_per_s"]
+    assert list(row) == [c for c in RESULT_COLUMNS if c != "trial"] + ["steps_per_s"]
     reference = feature_loop("ibvs", "t1", 30.0)[0]
     assert row["halt_reason"] == "success" and abs(row["iterations"] - reference["iterations"]) <= 2
     assert main(base + ["--fixed-rate", "--rate", "30"]) == 0

@@ -10,7 +10,6 @@ import importlib.metadata
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest

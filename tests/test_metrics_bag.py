@@ -25,7 +25,7 @@ from vs_core.halt import Halt, HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
 from vs_graph import contract
-from vs_graph.convert import fill_twist, stamp_ns, to_stamp
+from vs_graph.convert import fill_twist, stamp_ns
 import bag_oracle as replay
 from vs_metrics.bag import bag_name
 from vs_metrics.episode import EpisodeMetrics

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from vs_orchestrator import batch
+from vs_core.engine import RESULT_COLUMNS
 from vs_orchestrator.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -34,7 +34,7 @@ def test_episode_json_has_the_results_columns_without_trial(capsys):
                            "--noise", "0", "--depth", "true", "--json")
     assert code == 0
     row = json.loads(out)
-    assert list(row) == [c for c in batch.COLUMNS if c != "trial"]
+    assert list(row) == [c for c in RESULT_COLUMNS if c != "trial"]
     assert row["halt_reason"] == "success" and row["final_error_px"] < 1.0
 
 
@@ -88,7 +88,7 @@ def test_sweep_writes_results_config_and_versions(tmp_path, capsys):
         rows = list(csv.DictReader(fh))
     # 2 depth modes x (2 + 2 values) x (1 noise-free + 2 noisy trials)
     assert len(rows) == 2 * 4 * 3
-    assert list(rows[0]) == list(batch.COLUMNS)
+    assert list(rows[0]) == list(RESULT_COLUMNS)
     assert {r["depth_mode"] for r in rows} == {"true", "goal"}
     assert {float(r["value"]) for r in rows if r["task"] == "t2"} == {-0.5, 0.5}
     assert yaml.safe_load((out / "config.yaml").read_text())["trials"] == 2

@@ -16,7 +16,7 @@ from vs_interfaces.msg import DetectorStatus, EpisodeInfo, FeaturePoints
 
 from vs_core import tasks
 from vs_core.camera import project
-from vs_core.geometry import make_pose, so3_exp
+from vs_core.geometry import make_pose
 from vs_core.scene import Scene, camera_points
 from vs_graph import contract
 from vs_graph.convert import Intrinsics, fill_pose, stamp_ns, to_stamp

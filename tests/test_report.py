@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from vs_core.engine import METRICS
-from vs_orchestrator import claims, document, report
+from vs_report import claims, document, report
 from vs_orchestrator.cli import main
 
 GRID = {

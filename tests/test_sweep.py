@@ -9,7 +9,9 @@ import pandas as pd
 import pytest
 import yaml
 
-from vs_orchestrator import batch, report, sweep, tables
+from vs_core.engine import RESULT_COLUMNS
+from vs_orchestrator import batch, sweep
+from vs_report import report, tables
 from vs_orchestrator.config import parse
 
 GRID = {
@@ -47,10 +49,10 @@ def test_results_do_not_depend_on_chunking_or_workers(tmp_path):
     b = sweep.run_sweep(cfg, tmp_path / "b", workers=2, chunk_size=1000, progress=False, log=quiet)
     assert a.executor == "in-process" and b.executor.startswith("process pool")
     pd.testing.assert_frame_equal(a.results, b.results)
-    assert list(a.results.columns) == list(batch.COLUMNS) and len(a.results) == len(cfg.episodes())
+    assert list(a.results.columns) == list(RESULT_COLUMNS) and len(a.results) == len(cfg.episodes())
     # The rows are those of batch.run_episodes over the whole grid in one call.
     direct = pd.DataFrame(batch.run_episodes(cfg.episodes(), cfg.base_seed, cfg.scene, cfg.criteria),
-                          columns=list(batch.COLUMNS))
+                          columns=list(RESULT_COLUMNS))
     pd.testing.assert_frame_equal(a.results, direct, check_dtype=False)
 
 

@@ -43,7 +43,7 @@ def test_t4_keeps_the_target_centre_on_the_optical_axis_at_the_goal_distance():
     centre = camera_points(T, np.array([[0.0, 0.0, 1.4]]))[0, 0]
     np.testing.assert_allclose(centre, [0, 0, 1.4], atol=1e-12)
     f = features(start_pose("t4", np.array([10.0])))[0]
-    assert np.linalg.norm(f - SCENE.goal_features, axis=-1).mean() < 0.5  # SPEC: halts at iteration 0
+    assert np.linalg.norm(f - SCENE.goal_features, axis=-1).mean() < 0.5  # docs/spec.md: halts at iteration 0
 
 
 @pytest.mark.parametrize("task,value", [("t1", 20.0), ("t2", 1.5), ("t3", 90.0), ("t4", np.nan)])

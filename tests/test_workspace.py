@@ -15,9 +15,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PYTHON_PACKAGES = ['vs_core', 'vs_graph', 'vs_sim', 'vs_controllers', 'vs_metrics', 'vs_orchestrator', 'vs_perception']
+PYTHON_PACKAGES = ['vs_core', 'vs_graph', 'vs_sim', 'vs_controllers', 'vs_metrics', 'vs_perception', 'vs_bag', 'vs_report',
+                   'vs_orchestrator']
 PACKAGES = ['vs_interfaces', *PYTHON_PACKAGES]
-WRAPPERS = {'vs-orchestrate': 'vs_orchestrator.cli', 'vs-bag': 'vs_orchestrator.bag_cli'}
+WRAPPERS = {'vs-orchestrate': 'vs_orchestrator.cli', 'vs-bag': 'vs_bag.cli'}
 # Top-level module prefixes of ROS code, besides every package in the ament index.
 ROS_MODULE_PREFIXES = ('rclpy', 'rcl_', 'rosidl', 'ament_', 'launch', 'rosbag', 'rmw', 'tf2', 'mcap_ros2')
 # Environment that ties a process to this checkout; dropped to get a clean start.

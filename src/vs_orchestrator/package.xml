@@ -3,7 +3,7 @@
 <package format="3">
   <name>vs_orchestrator</name>
   <version>0.1.0</version>
-  <description>Command-line orchestrator: runs episode sweeps and bag tools over the workbench nodes.</description>
+  <description>The vs-orchestrate command: episodes, sweeps and ablations on the batch engine or the node graph, and gain calibration.</description>
   <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -14,6 +14,7 @@
   <exec_depend>vs_controllers</exec_depend>
   <exec_depend>vs_metrics</exec_depend>
   <exec_depend>vs_perception</exec_depend>
+  <exec_depend>vs_report</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

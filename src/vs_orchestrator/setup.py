@@ -14,7 +14,7 @@ setup(
     zip_safe=True,
     maintainer='VS Workbench Maintainers',
     maintainer_email='maintainers@vs-workbench.dev',
-    description='Command-line orchestrator: runs episode sweeps and bag tools over the workbench nodes.',
+    description='The vs-orchestrate command: episodes, sweeps and ablations on the batch engine or the node graph, and gain calibration.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={'console_scripts': []},

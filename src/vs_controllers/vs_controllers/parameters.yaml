@@ -88,7 +88,7 @@ success_px:
   unit: px
   description: >-
     Halt: when the mean measured point error falls below this, the node publishes a zero twist and
-    HALTED_SUCCESS for the rest of the episode (SPEC.md success criterion). 0 disables the halt.
+    HALTED_SUCCESS for the rest of the episode (docs/spec.md success criterion). 0 disables the halt.
   validation: {ge: 0.0}
 output_frame:
   type: string

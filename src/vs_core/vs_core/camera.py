@@ -33,7 +33,7 @@ def interaction_matrix(f: np.ndarray, z: np.ndarray, focal_px: float | np.ndarra
 
     f (..., N, 2) [px], z (..., N) [m]; rows are interleaved (u_0, v_0, u_1, v_1, ...), the
     order of ``f.reshape(..., 2N)``. The camera twist (v, w) is in the camera frame.
-    This is -1 times the paper's eq. 2 (its J maps the twist of the points, see SPEC.md).
+    This is -1 times the paper's eq. 2 (its J maps the twist of the points, see docs/spec.md).
     """
     f = np.asarray(f, dtype=float)
     z = np.asarray(z, dtype=float)

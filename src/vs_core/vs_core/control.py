@@ -4,7 +4,7 @@ Every law maps measured features f (..., N, 2) [px] and depth estimates z (..., 
 camera twist (v, w) (..., 6) in the camera frame [m/iteration, rad/iteration] (a node scales
 by its rate), plus a per-episode status and the law's per-episode state.
 
-Sign convention (SPEC.md "Controllers"): ``f_dot = L (v, w)`` with L from
+Sign convention (docs/spec.md "Controllers"): ``f_dot = L (v, w)`` with L from
 ``camera.interaction_matrix``; the paper's J is -L. Gains are the diagonal of the paper's
 6x6 Gamma in the order (Tx, Ty, Tz, wx, wy, wz); in a partitioned law each partition's
 gain multiplies its own term, and the coupling term removes the image motion of the velocity
@@ -169,7 +169,7 @@ def polygon_sigma(f: np.ndarray) -> np.ndarray:
 
 def longest_segment(f_star: np.ndarray) -> tuple[int, int]:
     """Indices (i, j), i < j, of the longest segment between points of f_star (N, 2); ties go to
-    the lowest indices (SPEC.md), with a relative tolerance so that round-off cannot break them."""
+    the lowest indices (docs/spec.md), with a relative tolerance so that round-off cannot break them."""
     f_star = np.asarray(f_star, dtype=float)
     if f_star.ndim != 2:
         raise ValueError(f"the segment is chosen on one goal, shape (N, 2); got {f_star.shape}")
@@ -248,7 +248,7 @@ class PlaneMotion:
 
 def plane_motion(goal: Goal, f: np.ndarray, state: homography.HomographyState) -> PlaneMotion:
     """Homography from current to goal features by normalised DLT, its decomposition, and the
-    solution chosen by visibility and continuity with ``state`` (SPEC.md "Controllers")."""
+    solution chosen by visibility and continuity with ``state`` (docs/spec.md "Controllers")."""
     # one pass: estimate, normalised goal points, decomposition, selection, rho = depth_ratio
     _, ok_h, rho, (R, t_over_d, _, ok_d, new_state) = homography.homography_step(f, goal.features, state, goal.focal_px)
     ok_d &= ok_h & (rho > 0).all(axis=-1)

@@ -28,6 +28,8 @@ METRICS = (
     "max_camera_excursion_m",
     "max_camera_rotation_deg",
 )
+RESULT_COLUMNS = ("method", "task", "value", "noise_px", "depth_mode", "trial", "seed", *METRICS, "halt_reason")
+"""The columns of a results table (``results.csv``): one row per episode, whatever engine ran it."""
 
 
 def scene_goal(scene: Scene) -> Goal:

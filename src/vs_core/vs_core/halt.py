@@ -1,4 +1,4 @@
-"""Halt criteria and the five metrics of the paper (section 4; SPEC.md "Halt criteria", "Metrics").
+"""Halt criteria and the five metrics of the paper (section 4; docs/spec.md "Halt criteria", "Metrics").
 
 Measurement k is taken after k control steps (k = 0 is the start) and is checked before its
 control step. ``observe`` is called once per measurement by the batch engine (many episodes)
@@ -143,7 +143,7 @@ def observe(
 
     f_measured, f_true (..., N, 2) [px]: noisy and noise-free features; f_star (..., N, 2);
     z_true (..., N) [m] true point depths; T_wc (..., 4, 4) camera poses in the goal frame.
-    ``halt`` is the first criterion that holds, in the order of SPEC.md: divergence (true
+    ``halt`` is the first criterion that holds, in the order of docs/spec.md: divergence (true
     state, k >= 1), success, steady, max_iterations; RUNNING otherwise.
     """
     k = tracker.iteration + 1

@@ -1,4 +1,4 @@
-"""Measurement noise with one reproducible random stream per episode (SPEC.md "Noise").
+"""Measurement noise with one reproducible random stream per episode (docs/spec.md "Noise").
 
 Each episode has a 64-bit stream seed derived from what identifies it (``episode_seed``).
 Its draw at iteration k is a pure function of (seed, k), from a counter-based generator

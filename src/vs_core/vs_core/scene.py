@@ -1,4 +1,4 @@
-"""The planar target, the goal pose and the depth estimates (paper section 6, SPEC.md).
+"""The planar target, the goal pose and the depth estimates (paper section 6, docs/spec.md).
 
 The world frame is the goal camera frame: at the goal ``T_wc = I``, and the target is a
 square of side ``target_size_m`` centred on the optical axis at ``goal_depth_m``, parallel
@@ -56,7 +56,7 @@ def camera_points(T_wc: np.ndarray, X_w: np.ndarray) -> np.ndarray:
 
 
 def depth_estimate(mode: str, z_true: np.ndarray, z_initial: np.ndarray, goal_depth_m: float) -> np.ndarray:
-    """Depths (..., N) [m] a controller uses, per SPEC.md "Noise and depth".
+    """Depths (..., N) [m] a controller uses, per docs/spec.md "Noise and depth".
 
     ``true``: current depth of each point; ``goal``: goal depth, constant; ``initial``:
     each point's depth at iteration 0, held constant.

@@ -1,4 +1,4 @@
-"""The four canonical tasks (paper section 3, SPEC.md "Tasks") as start configurations.
+"""The four canonical tasks (paper section 3, docs/spec.md "Tasks") as start configurations.
 
 Every task is expressed as a start pose of the camera relative to the fixed target of
 ``scene.Scene``; the goal is always ``T_wc = I``. Task t4 moves the target in the paper; here
@@ -28,7 +28,7 @@ class Task:
     step: float
 
     def default_values(self) -> np.ndarray:
-        """Default grid (SPEC.md), without the trivial value 0 of t2."""
+        """Default grid (docs/spec.md), without the trivial value 0 of t2."""
         n = int(round((self.high - self.low) / self.step)) + 1
         values = np.round(np.linspace(self.low, self.high, n), 10)
         return values[values != 0.0]

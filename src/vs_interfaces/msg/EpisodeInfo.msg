@@ -23,7 +23,7 @@ uint64 base_seed
 # Noise stream of the episode (vs_core.noise.episode_seed of the fields above, unless the caller chose
 # another) [-].
 uint64 seed
-# Halt criteria (SPEC.md "Halt criteria", vs_core.halt.HaltCriteria): halt at measurement
+# Halt criteria (docs/spec.md "Halt criteria", vs_core.halt.HaltCriteria): halt at measurement
 # max_iterations at the latest; success below success_px [px]; steady when the error spread over
 # steady_iterations iterations is below steady_px [px]; diverged_retreat beyond retreat_m [m];
 # diverged_fov beyond fov_px [px].

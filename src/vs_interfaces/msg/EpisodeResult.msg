@@ -1,4 +1,4 @@
-# Outcome of one servo episode, published once when the episode halts (SPEC.md "Halt criteria", "Metrics").
+# Outcome of one servo episode, published once when the episode halts (docs/spec.md "Halt criteria", "Metrics").
 # One results.csv row of the orchestrator is one of these.
 
 # frame_id: empty (not a spatial quantity); stamp: stamp of the halting measurement.
@@ -8,7 +8,7 @@ std_msgs/Header header
 uint32 episode
 # Control method: "ibvs", "2.5d", "kd" or "pcsh" (vs_core.control.LAWS) [-].
 string method
-# Task: "t1" .. "t4" (vs_core.tasks.TASKS; SPEC.md "Tasks") [-].
+# Task: "t1" .. "t4" (vs_core.tasks.TASKS; docs/spec.md "Tasks") [-].
 string task
 # Task value in the task's unit: deg for t1, t3, t4; m for t2.
 float64 value

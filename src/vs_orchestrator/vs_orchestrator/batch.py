@@ -13,11 +13,6 @@ from vs_core.scene import Scene
 
 from vs_orchestrator.config import Episode
 
-COLUMNS = (
-    "method", "task", "value", "noise_px", "depth_mode", "trial", "seed",
-    *engine.METRICS, "halt_reason",
-)
-
 
 def run_group(
     episodes: list[Episode],
@@ -47,7 +42,7 @@ def run_group(
 
 
 def row(ep: Episode, base_seed: int, results: engine.Results, j: int) -> dict:
-    """The result row (``COLUMNS``) of episode ``ep``, number ``j`` of ``results``."""
+    """The result row (``RESULT_COLUMNS``) of episode ``ep``, number ``j`` of ``results``."""
     return {
         "method": ep.method, "task": ep.task, "value": ep.value, "noise_px": ep.noise_px,
         "depth_mode": ep.depth_mode, "trial": ep.trial, "seed": base_seed, **results.row(j),
@@ -62,7 +57,7 @@ def run_episodes(
     interaction: str = "current",
     gains_path=None,
 ) -> list[dict]:
-    """Result rows (``COLUMNS``) of ``episodes``, in their order. Episodes sharing a method and a
+    """Result rows (``RESULT_COLUMNS``) of ``episodes``, in their order. Episodes sharing a method and a
     depth mode run as one batch."""
     groups: dict[tuple[str, str], list[int]] = defaultdict(list)
     for i, ep in enumerate(episodes):

@@ -125,7 +125,8 @@ def _progress(args) -> bool | None:
 
 def cmd_sweep(args) -> int:
     _check_engine(args.engine)
-    from vs_orchestrator import report, sweep, tables
+    from vs_report import report, tables
+    from vs_orchestrator import sweep
 
     cfg = load(args.config)
     out = Path(args.out)
@@ -152,7 +153,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from vs_orchestrator import report
+    from vs_report import report
 
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")

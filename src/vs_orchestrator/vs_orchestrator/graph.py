@@ -6,7 +6,7 @@ installed executables that ``ros2 run`` would start, found through ament_index_p
 per (method, depth mode), ``vs_controllers/<method>_node`` renamed ``controller``. Each runs in a
 session of its own with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``. From an rclpy node of its own
 the worker calls ``start_episode`` and waits for the ``EpisodeResult``; the rows have the batch
-engine's columns (``batch.COLUMNS``), and the metrics node writes each episode's bag.
+engine's columns (``RESULT_COLUMNS``), and the metrics node writes each episode's bag.
 
 Every wait has a timeout and checks the node processes: a node that exits ends its episode with halt
 reason ``node_died`` (the metrics node closes the episode with what it measured, when it is the one
@@ -243,7 +243,7 @@ def _params_file(path: Path, params: dict) -> Path:
 
 
 def result_row(ep: Episode, base_seed: int, result) -> dict:
-    """A results row (batch.COLUMNS) of an EpisodeResult."""
+    """A results row (RESULT_COLUMNS) of an EpisodeResult."""
     row = {"method": ep.method, "task": ep.task, "value": ep.value, "noise_px": ep.noise_px, "depth_mode": ep.depth_mode,
            "trial": ep.trial, "seed": base_seed}
     row.update({name: getattr(result, name) for name in METRIC_NAMES})
@@ -509,7 +509,7 @@ def run_episodes(
     options: GraphOptions = GraphOptions(),
     log: Callable[[str], None] = _log,
 ) -> list[dict]:
-    """Result rows (``batch.COLUMNS``) of ``episodes`` run through the node graph, in their order.
+    """Result rows (``RESULT_COLUMNS``) of ``episodes`` run through the node graph, in their order.
 
     The signature of ``batch.run_episodes`` plus ``options``, so that ``vs_orchestrator.sweep`` can
     run chunks of a sweep with it (``functools.partial(run_episodes, options=...)``).

@@ -101,7 +101,7 @@ class ImageEpisodeResult:
 def episode_row(method: str, task: str, value: float, depth_mode: str = "true", interaction: str = "current",
                 seed: int = 0, max_iterations: int = 300, rate_hz: float = 32.0, lockstep: bool = True,
                 noise_sigma: float = 0.0, blur_sigma_px: float = 0.0, bag_dir: str | None = None) -> dict:
-    """One image-path episode as a results row (vs_orchestrator.batch.COLUMNS; noise_px 0, trial
+    """One image-path episode as a results row (vs_core.engine.RESULT_COLUMNS; noise_px 0, trial
     0, plus steps_per_s), on a ROS domain claimed like the graph engine's, with the controller
     unsaturated as in the graph engine (``vs-orchestrate episode --engine graph --features image``)."""
     from vs_orchestrator.graph import claim_domains

@@ -10,7 +10,7 @@ Results store, under the output directory DIR:
 - ``DIR/parts/plan.json``: what the parts belong to (a fingerprint of the config, the gains
   file and the episode list); a rerun with another plan is refused unless ``restart``.
 - ``DIR/parts/part-<first>.parquet``: one per finished chunk, written atomically (temporary
-  name, then ``os.replace``), rows with the ``batch.COLUMNS`` plus ``episode``, the index of the
+  name, then ``os.replace``), rows with the ``RESULT_COLUMNS`` plus ``episode``, the index of the
   episode in the episode list.
 - ``DIR/parts/runs.jsonl``: one line per invocation (episodes run, wall time, executor).
 
@@ -34,6 +34,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from vs_core.engine import RESULT_COLUMNS
 from vs_orchestrator import batch
 from vs_orchestrator.config import Episode, SweepConfig
 
@@ -64,7 +65,7 @@ class PlanMismatch(ValueError):
 class SweepRun:
     """Outcome of ``run_sweep``: the merged table and what this invocation did."""
 
-    results: "pd.DataFrame"  # batch.COLUMNS, in episode-list order
+    results: "pd.DataFrame"  # RESULT_COLUMNS, in episode-list order
     episodes_run: int
     episodes_resumed: int
     elapsed_s: float
@@ -83,7 +84,7 @@ class Job:
 
 
 def run_job(job: Job) -> tuple[tuple[int, ...], list[dict]]:
-    """Rows (``batch.COLUMNS``) of one chunk. Top-level so that process pools and Dask can ship it."""
+    """Rows (``RESULT_COLUMNS``) of one chunk. Top-level so that process pools and Dask can ship it."""
     cfg = job.config
     try:
         rows = job.runner(list(job.episodes), cfg.base_seed, cfg.scene, cfg.criteria, cfg.interaction, job.gains_path)
@@ -134,7 +135,7 @@ def fingerprint(cfg: SweepConfig, episodes: Sequence[Episode], gains_text: str,
     h = hashlib.sha256()
     config = cfg.to_dict()
     config.pop("ablations", None)  # what the report runs afterwards, not part of these results
-    h.update(json.dumps({"config": config, "gains": gains_text, "columns": list(batch.COLUMNS),
+    h.update(json.dumps({"config": config, "gains": gains_text, "columns": list(RESULT_COLUMNS),
                          "engine": runner_name(runner)}, sort_keys=True).encode())
     for ep in episodes:
         h.update(f"{ep.method}|{ep.task}|{ep.value!r}|{ep.noise_px!r}|{ep.depth_mode}|{ep.trial}\n".encode())
@@ -201,7 +202,7 @@ class Store:
             dup = int(df["episode"].duplicated().sum())
             raise RuntimeError(f"{self.dir}: {len(idx)} rows for {n_episodes} episodes ({dup} duplicated); "
                                "rerun with --restart")
-        return df.drop(columns="episode").reset_index(drop=True)[list(batch.COLUMNS)]
+        return df.drop(columns="episode").reset_index(drop=True)[list(RESULT_COLUMNS)]
 
     def log_run(self, record: dict) -> None:
         with (self.dir / RUNS).open("a") as fh:

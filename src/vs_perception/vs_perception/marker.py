@@ -1,4 +1,4 @@
-"""The printed fiducial marker that stands for the target square (SPEC.md "Geometry and camera").
+"""The printed fiducial marker that stands for the target square (docs/spec.md "Geometry and camera").
 
 The marker's outer black border corners are the four target points of ``vs_core.scene.Scene``, in
 the target's fixed order: corner 0 top-left, 1 top-right, 2 bottom-right, 3 bottom-left of the

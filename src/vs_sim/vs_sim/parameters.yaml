@@ -53,7 +53,7 @@ focal_px:
   default: 780.0
   unit: px
   description: >-
-    Focal length lambda of the simulated square-pixel camera (SPEC.md; fx = fy in camera_info, cx = cy = 0).
+    Focal length lambda of the simulated square-pixel camera (docs/spec.md; fx = fy in camera_info, cx = cy = 0).
   validation: {gt: 0.0}
 target_size_m:
   type: double

@@ -1,6 +1,6 @@
 """What a finite camera sees of the target: the printed marker rendered as a mono8 image (no ROS).
 
-Frames and conventions are vs_core's (SPEC.md): the world is the goal camera frame, camera poses
+Frames and conventions are vs_core's (docs/spec.md): the world is the goal camera frame, camera poses
 T_wc (4, 4) map camera to world coordinates, camera optical frame x right, y down, z forward. The
 target square of ``Scene`` is the marker's outer black border (``vs_perception.marker``): its corners
 ``Scene.target_points`` are the marker's corners 0..3, top-left, top-right, bottom-right, bottom-left.

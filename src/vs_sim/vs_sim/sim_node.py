@@ -40,7 +40,7 @@ CRITERIA_FIELDS = ("success_px", "steady_iterations", "steady_px", "retreat_m", 
 
 
 def episode_criteria(request) -> HaltCriteria:
-    """The halt criteria of a StartEpisode request (a 0 threshold is the SPEC.md default); ValueError
+    """The halt criteria of a StartEpisode request (a 0 threshold is the docs/spec.md default); ValueError
     naming the field when one is negative or not finite."""
     default = HaltCriteria()
     values = {"max_iterations": int(request.max_iterations)}

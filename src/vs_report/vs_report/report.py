@@ -31,9 +31,10 @@ from vs_core import gains as gains_mod
 from vs_core.gains import DOFS
 from vs_core.tasks import TASKS
 
-from vs_orchestrator import claims, figures, sweep, tables
+from vs_report import claims, figures, tables
+from vs_orchestrator import sweep
 from vs_orchestrator.config import Episode, SweepConfig, load
-from vs_orchestrator.document import Bullets, Heading, Image, Para, Table, linked_paths, to_html, to_markdown
+from vs_report.document import Bullets, Heading, Image, Para, Table, linked_paths, to_html, to_markdown
 
 REPORT, ATLAS, FIGURES, ABLATIONS = "report", "atlas", "figures", "ablations"
 ABLATION_INFO = "ablation.json"
@@ -99,7 +100,7 @@ def write_uniform_gains(out: Path, where: Path, methods) -> str:
     calibrated = yaml.safe_load((source if source.exists() else gains_mod.default_gains_path()).read_text())
     table = {m: {d: float(np.median([calibrated[m][k] for k in DOFS])) for d in DOFS} for m in methods}
     path = where / "gains.yaml"
-    path.write_text("# Uniform gains for an ablation, written by vs_orchestrator.report: per method, the median of\n"
+    path.write_text("# Uniform gains for an ablation, written by vs_report.report: per method, the median of\n"
                     "# its six calibrated gains (the sweep's gains.yaml) on every DOF.\n"
                     + yaml.safe_dump(table, sort_keys=False))
     return str(path)
@@ -256,7 +257,7 @@ def _claims_blocks(findings: list[claims.Finding], ablations: list[AblationResul
     blocks = [Heading(2, "Claims of section 7"),
               Para(f"{len(findings)} claims (paraphrased): {counts['reproduced']} reproduced, {counts['partly']} partly, "
                    f"{counts['not reproduced']} not reproduced, {counts['not run']} not run. Each verdict is computed "
-                   "by `vs_orchestrator.claims` from the cell table; the checks behind it are under Claim details."),
+                   "by `vs_report.claims` from the cell table; the checks behind it are under Claim details."),
               Bullets(claims.READING),
               Table(("claim", "what the paper says", "measured here", "verdict", "depends on", "ablations"), tuple(rows)),
               Para("Modelling choices named in 'depends on':"),

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vs_orchestrator.bagread import Bag
-from vs_orchestrator.bagsteps import EpisodeContext, EpisodeEnd, EpisodeStream, Steps
+from vs_bag.read import Bag
+from vs_bag.steps import EpisodeContext, EpisodeEnd, EpisodeStream, Steps
 
 MAX_SAMPLES = 20000
 """Samples per episode kept for plotting."""
@@ -74,7 +74,7 @@ def samples(stream: EpisodeStream, episode: int | None = None) -> Iterator[tuple
 def plot_bag(bag: Bag, out_dir: Path, episode: int | None = None) -> tuple[list[Path], EpisodeStream]:
     """Write the figures of every episode of ``bag`` (or of ``episode`` only); their paths and the
     stream that read the bag."""
-    from vs_orchestrator.bagtools import require_messages
+    from vs_bag.tools import require_messages
 
     stream = EpisodeStream(bag)
     written = []

@@ -21,8 +21,8 @@ import numpy as np
 from vs_core.engine import METRICS
 from vs_core.halt import Halt, HaltCriteria
 from vs_graph.convert import matrix_from_quaternion
-from vs_orchestrator.bagread import Bag, BagError
-from vs_orchestrator.bagsteps import EpisodeContext, EpisodeEnd, EpisodeStream, Steps
+from vs_bag.read import Bag, BagError
+from vs_bag.steps import EpisodeContext, EpisodeEnd, EpisodeStream, Steps
 
 RTOL = 1e-9
 ATOL = 1e-9

@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
-from vs_orchestrator.bagread import Bag
-from vs_orchestrator.bagsteps import EpisodeContext, EpisodeEnd, EpisodeStream
+from vs_bag.read import Bag
+from vs_bag.steps import EpisodeContext, EpisodeEnd, EpisodeStream
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -226,7 +226,7 @@ def replay_bag(bag: Bag, method: str | None, overrides: dict, tolerance: float) 
     """Replay every episode of ``bag`` through the ``method`` controller (None: the recorded one);
     the comparisons and the stream that read the bag."""
     from vs_core.control import LAWS
-    from vs_orchestrator.bagtools import require_messages
+    from vs_bag.tools import require_messages
 
     stream = EpisodeStream(bag)
     out: dict[int, Comparison] = {}

@@ -18,7 +18,7 @@ import pandas as pd
 
 from vs_core.engine import METRICS
 
-from vs_orchestrator.tables import LABELS
+from vs_report.tables import LABELS
 
 FAIL_PX = 10.0
 """Remaining error [px] above which a cell counts as failed (ten times the success threshold)."""

@@ -14,10 +14,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vs_core.engine import METRICS
+from vs_core.engine import METRICS, RESULT_COLUMNS
 from vs_core.halt import Halt
 
-from vs_orchestrator import batch
 
 CELL_KEYS = ("method", "task", "value", "noise_px", "depth_mode")
 STATS = ("mean", "std", "median")
@@ -48,8 +47,8 @@ def metric_label(metric: str) -> str:
 
 
 def cell_table(results: pd.DataFrame) -> pd.DataFrame:
-    """Aggregate per cell of the per-episode table ``results`` (``batch.COLUMNS``), in grid order."""
-    missing = [c for c in batch.COLUMNS if c not in results.columns]
+    """Aggregate per cell of the per-episode table ``results`` (``RESULT_COLUMNS``), in grid order."""
+    missing = [c for c in RESULT_COLUMNS if c not in results.columns]
     if missing:
         raise ValueError(f"results lack column(s) {', '.join(missing)}")
     groups = results.groupby(list(CELL_KEYS), sort=False)

@@ -24,7 +24,7 @@ import pandas as pd
 from vs_core.engine import METRICS
 from vs_core.tasks import TASKS
 
-from vs_orchestrator.tables import LABELS, UNITS, metric_label
+from vs_report.tables import LABELS, UNITS, metric_label
 
 NAMES = {"ibvs": "IBVS", "2.5d": "2.5D", "kd": "KD", "pcsh": "PC&SH"}
 DEPTH_STYLE = {"true": ("tab:blue", "-"), "goal": ("tab:orange", "--"), "initial": ("tab:green", ":")}

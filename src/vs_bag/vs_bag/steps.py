@@ -26,7 +26,7 @@ import numpy as np
 
 from vs_graph import contract
 from vs_graph.convert import Intrinsics
-from vs_orchestrator.bagread import ALL, Bag, BagError, BagReader, Batch
+from vs_bag.read import ALL, Bag, BagError, BagReader, Batch
 
 FEATURE_POINTS = "vs_interfaces/msg/FeaturePoints"
 LAG = 64

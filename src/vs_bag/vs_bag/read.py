@@ -35,7 +35,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Schema
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
-from vs_orchestrator.cdr import DecodeError, Program, Unsupported
+from vs_bag.cdr import DecodeError, Program, Unsupported
 
 MAGIC = b"\x89MCAP0\r\n"
 METADATA = "metadata.yaml"

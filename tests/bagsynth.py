@@ -121,7 +121,7 @@ class SynthWriter:
                     criteria: HaltCriteria = HaltCriteria(), interaction: str = "current", gains_path=None,
                     result_overrides: dict | None = None) -> list[dict]:
         """Run ``episodes`` (one method and depth mode) with the batch engine and write them one
-        after the other; returns the result rows (``batch.COLUMNS`` plus ``episode``).
+        after the other; returns the result rows (``RESULT_COLUMNS`` plus ``episode``).
         ``result_overrides`` replaces fields of the recorded EpisodeResults (a tampered bag)."""
         results = batch.run_group(episodes, base_seed, self.scene, criteria, interaction, gains_path, record=True)
         rows = []
@@ -213,8 +213,8 @@ def write_stream(path: Path | str, episodes: int, steps: int, rate_hz: float = 3
     tests): every message of a topic is a copy of one serialised template with its stamps, ids and
     values written in at their byte offsets (``cdr.Program.layout``), values a smooth random walk.
     The metrics of the recorded results are not those of the streams. Returns the message count."""
-    from vs_orchestrator.bagread import jazzy_fielddefs
-    from vs_orchestrator.cdr import Program
+    from vs_bag.read import jazzy_fielddefs
+    from vs_bag.cdr import Program
 
     store = typestore()
     T = store.types

@@ -49,7 +49,7 @@ class _Run:
 
 
 def _bags(paths: list[str], run: _Run):
-    from vs_orchestrator.bagread import BagError, find_bags
+    from vs_bag.read import BagError, find_bags
 
     for p in paths:
         errors: list[BagError] = []
@@ -64,8 +64,8 @@ def _bags(paths: list[str], run: _Run):
 
 
 def cmd_info(args) -> int:
-    from vs_orchestrator import bagtools
-    from vs_orchestrator.bagread import BagError
+    from vs_bag import tools as bagtools
+    from vs_bag.read import BagError
 
     run = _Run("info")
     docs = []
@@ -85,8 +85,8 @@ def cmd_info(args) -> int:
 
 def cmd_metrics(args) -> int:
     from vs_core.halt import HaltCriteria
-    from vs_orchestrator import bagtools
-    from vs_orchestrator.bagread import BagError
+    from vs_bag import tools as bagtools
+    from vs_bag.read import BagError
 
     run = _Run("metrics")
     criteria = {name: getattr(args, name) for name in CRITERIA if getattr(args, name) is not None}
@@ -134,9 +134,9 @@ def _result_fields(result: dict | None) -> dict | None:
 
 
 def cmd_export(args) -> int:
-    from vs_orchestrator import bagtools
-    from vs_orchestrator.bagread import BagError
-    from vs_orchestrator.bagsteps import EpisodeStream, Steps
+    from vs_bag import tools as bagtools
+    from vs_bag.read import BagError
+    from vs_bag.steps import EpisodeStream, Steps
 
     run = _Run("export")
     bags = list(_bags(args.bag, run))
@@ -174,8 +174,8 @@ def cmd_export(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from vs_orchestrator import bagplot
-    from vs_orchestrator.bagread import BagError
+    from vs_bag import plot as bagplot
+    from vs_bag.read import BagError
 
     run = _Run("plot")
     total = 0
@@ -185,7 +185,7 @@ def cmd_plot(args) -> int:
         except BagError as exc:
             run.error(str(exc))
             continue
-        from vs_orchestrator.bagtools import describe_problems
+        from vs_bag.tools import describe_problems
 
         for p in describe_problems(stream):
             run.warn(p)
@@ -199,9 +199,9 @@ def cmd_plot(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from vs_orchestrator import bagreplay
-    from vs_orchestrator.bagread import BagError
-    from vs_orchestrator.bagtools import describe_problems
+    from vs_bag import replay as bagreplay
+    from vs_bag.read import BagError
+    from vs_bag.tools import describe_problems
 
     run = _Run("replay")
     try:
