@@ -1,4 +1,5 @@
-# `make run` runs the quick sweep and its report, `make test` the whole test suite; both set the workspace up first.
+# `make run` runs the quick sweep and its report, `make test` the whole test suite (`make test-fast`: the unit tier);
+# all set the workspace up first.
 # The set-up steps run only when their inputs changed, so a no-change set-up is a no-op.
 SHELL := /bin/bash
 .SHELLFLAGS := -euo pipefail -c
@@ -20,7 +21,7 @@ PYTEST_ARGS ?=
 # Extra `vs-orchestrate sweep` flags for `make run`, e.g. RUN_ARGS=--restart after changing configs/quick.yaml.
 RUN_ARGS ?=
 
-.PHONY: setup run test bench lock clean distclean
+.PHONY: setup run test test-fast bench lock clean distclean
 
 setup: $(BUILD_STAMP) $(WRAPPERS)
 
@@ -29,6 +30,9 @@ run: setup
 
 test: setup
 	$(ENV) && python -m pytest -q tests $(PYTEST_ARGS)
+
+test-fast: setup
+	$(ENV) && python -m pytest -q -m unit tests $(PYTEST_ARGS)
 
 bench: setup
 	@$(ENV) && shopt -s nullglob && files=(benchmarks/*.py) && \

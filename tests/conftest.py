@@ -1,6 +1,7 @@
-"""Session-wide test set-up: the network rule and a private ROS domain per test."""
+"""Session-wide test set-up: the network rule, the test tiers and a private ROS domain per test."""
 import itertools
 import os
+import sys
 
 import pytest
 
@@ -8,12 +9,35 @@ _RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 # Domains 1..100 are shared out between the pytest-xdist workers; 0 (the default) is never used.
 _DOMAINS = 100
 _domain_counter = itertools.count()
+TIERS = ('unit', 'node', 'system')
 
 
 def pytest_configure(config):
     os.environ.setdefault(_RANGE, 'LOCALHOST')
     if os.environ[_RANGE] != 'LOCALHOST':
         pytest.exit(f'{_RANGE}={os.environ[_RANGE]!r}: tests run only with LOCALHOST', returncode=4)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every test belongs to exactly one tier (pytest.ini): a module's ``pytestmark`` or its own marker."""
+    wrong = [f'{item.nodeid}: {tiers or "none"}' for item in items
+             if len(tiers := sorted({m.name for m in item.iter_markers() if m.name in TIERS})) != 1]
+    if wrong:
+        raise pytest.UsageError('each test needs exactly one tier marker (unit, node, system):\n  ' + '\n  '.join(wrong))
+
+
+def pytest_ignore_collect(collection_path, config):
+    """``-m unit`` does not even import a test module that has no unit test, so that the check below holds."""
+    if config.option.markexpr == 'unit' and collection_path.suffix == '.py' and collection_path.name.startswith('test_'):
+        return 'pytest.mark.unit' not in collection_path.read_text()
+    return None
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The unit tier never loads rclpy: a run of ``-m unit`` that imported it fails."""
+    if session.config.option.markexpr == 'unit' and 'rclpy' in sys.modules and exitstatus == 0:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+        print('\nthe unit tier imported rclpy: move the test that needs it to the node tier', file=sys.stderr)
 
 
 @pytest.fixture

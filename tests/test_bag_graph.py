@@ -29,6 +29,8 @@ from vs_orchestrator.config import Episode
 
 from bag_helpers import run_vs_bag
 
+pytestmark = pytest.mark.system
+
 RATE = 32.0
 BASE_SEED = 7
 EPISODES = [Episode("pcsh", "t1", 90.0, 0.3, "true", 0), Episode("pcsh", "t3", 30.0, 0.5, "true", 1),

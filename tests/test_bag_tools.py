@@ -26,6 +26,8 @@ from vs_orchestrator.config import Episode
 
 from bag_helpers import run_vs_bag
 
+pytestmark = pytest.mark.system
+
 EPISODES = [Episode("pcsh", "t1", 90.0, 0.5, "true", 0), Episode("pcsh", "t2", -0.5, 0.0, "true", 0),
             Episode("pcsh", "t3", 60.0, 0.2, "true", 1)]
 

@@ -8,6 +8,8 @@ from vs_core.engine import RESULT_COLUMNS
 from vs_report import claims, tables
 from vs_report.claims import CLAIMS, Check, Finding, evaluate
 
+pytestmark = pytest.mark.unit
+
 
 def episodes_table(rows):
     """A per-episode table (RESULT_COLUMNS) from dicts giving method, task, value, metrics; defaults fill the rest."""

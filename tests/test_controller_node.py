@@ -29,6 +29,8 @@ from vs_graph import contract
 from vs_graph.convert import Intrinsics, stamp_ns, to_stamp, twist_array
 from vs_graph.params import ParameterError
 
+pytestmark = pytest.mark.node
+
 SCENE = Scene()
 SIM_CAMERA = Intrinsics(SCENE.focal_px, SCENE.focal_px)
 RATE_HZ = 32.0

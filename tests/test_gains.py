@@ -1,10 +1,13 @@
 """Gain calibration is code, and the committed file is what it produces."""
 
 import numpy as np
+import pytest
 
 from vs_core import control, engine, gains
 from vs_core.halt import Halt, HaltCriteria
 from vs_core.scene import Scene
+
+pytestmark = pytest.mark.unit
 
 
 def test_committed_gains_are_regenerated_exactly_by_the_calibration():

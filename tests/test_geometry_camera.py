@@ -9,6 +9,8 @@ from vs_core.geometry import (
 )
 from vs_core.scene import Scene, camera_points
 
+pytestmark = pytest.mark.unit
+
 
 def random_rotations(rng, n, max_angle=np.pi):
     axis = rng.normal(size=(n, 3))

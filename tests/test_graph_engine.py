@@ -28,6 +28,8 @@ from vs_metrics.bag import bag_name
 from vs_orchestrator import batch, graph
 from vs_orchestrator.config import Episode
 
+pytestmark = pytest.mark.system
+
 ROOT = Path(__file__).resolve().parents[1]
 METRICS = graph.METRIC_NAMES[1:]
 

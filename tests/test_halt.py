@@ -6,6 +6,8 @@ import pytest
 from vs_core.geometry import axis_rotation, make_pose
 from vs_core.halt import Halt, HaltCriteria, Tracker, halt_from_label, observe
 
+pytestmark = pytest.mark.unit
+
 F_STAR = np.array([[-27.857, -27.857], [27.857, -27.857], [27.857, 27.857], [-27.857, 27.857]])
 CRITERIA = HaltCriteria()
 

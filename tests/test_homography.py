@@ -23,6 +23,8 @@ from vs_core.homography import (
     select_solution,
 )
 
+pytestmark = pytest.mark.unit
+
 FOCAL = 780.0
 K = np.diag([FOCAL, FOCAL, 1.0])
 E3 = np.array([0.0, 0.0, 1.0])

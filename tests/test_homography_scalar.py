@@ -21,6 +21,8 @@ from vs_core.camera import project
 from vs_core.geometry import axis_rotation, make_pose, se3_exp, so3_exp
 from vs_core.scene import Scene, camera_points
 
+pytestmark = pytest.mark.unit
+
 FOCAL = 780.0
 E3 = np.array([0.0, 0.0, 1.0])
 

@@ -38,6 +38,8 @@ from vs_orchestrator import batch
 from vs_orchestrator.config import Episode
 from vs_orchestrator.image_loop import ImageEpisode, run_episode
 
+pytestmark = pytest.mark.system
+
 UNSATURATED = {"max_linear_speed": math.inf, "max_angular_speed": math.inf}
 CASES = [("ibvs", "t1", 30.0), ("ibvs", "t2", -0.5), ("pcsh", "t1", 30.0), ("pcsh", "t2", -0.5)]
 ENVELOPE_NOISE_PX = 0.02

@@ -16,6 +16,8 @@ import pytest
 
 from ros_helpers import Stepper, private_context
 
+pytestmark = pytest.mark.system
+
 SERVICES = {"/start_episode": ["vs_interfaces/srv/StartEpisode"], "/abort_episode": ["vs_interfaces/srv/AbortEpisode"]}
 EXECUTABLES = {
     ("vs_controllers", "ibvs_node"): "/ibvs_node/status",

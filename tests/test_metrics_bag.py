@@ -32,6 +32,8 @@ from vs_metrics.episode import EpisodeMetrics
 from vs_metrics.metrics_node import MetricsNode
 from vs_sim.sim_node import SimNode
 
+pytestmark = pytest.mark.node
+
 SCENE = Scene()
 RATE = 32.0
 METRIC_FIELDS = engine.METRICS[1:]

@@ -13,6 +13,8 @@ import yaml
 from vs_core.engine import RESULT_COLUMNS
 from vs_orchestrator.cli import main
 
+pytestmark = pytest.mark.system
+
 REPO = Path(__file__).resolve().parents[1]
 SMALL = {
     "methods": ["ibvs"],

@@ -10,6 +10,8 @@ from vs_core.halt import Halt, HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
 
+pytestmark = pytest.mark.unit
+
 SCENE = Scene()
 GOAL = engine.scene_goal(SCENE)
 METHODS = ("ibvs", "2.5d", "kd", "pcsh")

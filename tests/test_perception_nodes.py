@@ -28,6 +28,8 @@ from vs_perception.marker import Marker
 from vs_sim.camera_node import CameraNode
 from vs_sim.render import Appearance, MarkerRenderer, Sensor
 
+pytestmark = pytest.mark.node
+
 SCENE = Scene()
 RENDERER = MarkerRenderer()
 SENSOR = RENDERER.sensor

@@ -10,6 +10,8 @@ from vs_core.engine import METRICS
 from vs_report import claims, document, report
 from vs_orchestrator.cli import main
 
+pytestmark = pytest.mark.system
+
 GRID = {
     "name": "tiny",
     "methods": ["ibvs", "pcsh"],

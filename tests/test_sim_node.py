@@ -25,6 +25,8 @@ from vs_graph import contract
 from vs_graph.convert import fill_twist, point_arrays, pose_matrix, stamp_ns, to_stamp
 from vs_sim.sim_node import SimNode
 
+pytestmark = pytest.mark.node
+
 SCENE = Scene()
 RATE = 32.0
 DT_NS = 31_250_000

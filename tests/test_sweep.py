@@ -14,6 +14,8 @@ from vs_orchestrator import batch, sweep
 from vs_report import report, tables
 from vs_orchestrator.config import parse
 
+pytestmark = pytest.mark.system
+
 GRID = {
     "name": "small",
     "methods": ["ibvs", "pcsh"],

@@ -7,6 +7,8 @@ import pytest
 from vs_core import control
 from vs_orchestrator.config import ConfigError, load, parse
 
+pytestmark = pytest.mark.unit
+
 REPO = Path(__file__).resolve().parents[1]
 BASE = {"methods": ["ibvs"], "tasks": {"t1": [30]}, "noise_px": [0.0], "depth_modes": ["true"], "trials": 1}
 

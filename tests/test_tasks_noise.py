@@ -9,6 +9,8 @@ from vs_core.noise import episode_seed, standard_normal
 from vs_core.scene import Scene, camera_points
 from vs_core.tasks import TASKS, start_pose
 
+pytestmark = pytest.mark.unit
+
 SCENE = Scene()
 
 

@@ -13,6 +13,8 @@ from vs_interfaces.msg import ControllerStatus, EpisodeProgress, FeaturePoints
 from vs_graph import wire
 from vs_graph.convert import stamp_ns, to_stamp
 
+pytestmark = pytest.mark.node
+
 FRAMES = ["", "a", "abc", "abcd", "camera_optical_frame", "x" * 13]
 STAMPS = [0, 1, 1_031_250_000, 2**31 * 1_000_000_000 - 1]
 
