@@ -7,20 +7,25 @@
   <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <buildtool_depend>python3-setuptools</buildtool_depend>
+
   <exec_depend>vs_core</exec_depend>
   <exec_depend>vs_graph</exec_depend>
   <exec_depend>vs_interfaces</exec_depend>
   <exec_depend>vs_controllers</exec_depend>
   <exec_depend>vs_metrics</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-pandas</exec_depend>
-  <exec_depend>python3-pyarrow</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
-  <!-- no rosdep key: pip install mcap (pinned in requirements.lock) -->
-  <exec_depend>python3-rosbags</exec_depend>
-  <!-- no rosdep key: pip install rosbags (pinned in requirements.lock) -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- mcap: pip only (rosdistro has no rosdep key); pinned in requirements.lock -->
+  <!-- lz4: pip only (rosdistro has no rosdep key); pinned in requirements.lock -->
+  <!-- zstandard: pip only (rosdistro has no rosdep key); pinned in requirements.lock -->
+  <!-- pyarrow: pip only (rosdistro has no rosdep key); pinned in requirements.lock -->
 
   <test_depend>python3-pytest</test_depend>
 

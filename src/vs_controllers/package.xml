@@ -7,12 +7,15 @@
   <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <buildtool_depend>python3-setuptools</buildtool_depend>
+
   <depend>vs_core</depend>
   <depend>vs_interfaces</depend>
   <depend>vs_graph</depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -7,6 +7,8 @@
   <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <buildtool_depend>python3-setuptools</buildtool_depend>
+
   <depend>vs_core</depend>
   <exec_depend>vs_interfaces</exec_depend>
   <exec_depend>vs_graph</exec_depend>
@@ -15,6 +17,16 @@
   <exec_depend>vs_metrics</exec_depend>
   <exec_depend>vs_perception</exec_depend>
   <exec_depend>vs_report</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-pandas</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- pyarrow: pip only (rosdistro has no rosdep key); pinned in requirements.lock -->
+  <!-- distributed: pip only (rosdistro has no rosdep key), for the sweep on a Dask cluster; pinned in requirements.lock -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -7,6 +7,8 @@
   <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <buildtool_depend>python3-setuptools</buildtool_depend>
+
   <depend>vs_interfaces</depend>
   <depend>vs_graph</depend>
   <exec_depend>rclpy</exec_depend>

@@ -7,10 +7,11 @@
   <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <buildtool_depend>python3-setuptools</buildtool_depend>
+
   <depend>vs_core</depend>
   <depend>vs_interfaces</depend>
   <depend>vs_graph</depend>
-  <depend>vs_perception</depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
