@@ -1,4 +1,5 @@
-"""The workspace itself: install layout, interfaces, dependency rules, environment, README/CI contract."""
+"""The workspace itself: install layout, interfaces, package layering and dependencies, environment and the
+network rule, README/CI contract."""
 import ast
 import configparser
 import importlib.metadata
@@ -14,8 +15,7 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.system
-
+# A tier per test: the static layering and dependency rules are unit (`make test-fast` runs them), the rest system.
 ROOT = Path(__file__).resolve().parents[1]
 PYTHON_PACKAGES = ['vs_core', 'vs_graph', 'vs_sim', 'vs_controllers', 'vs_metrics', 'vs_perception', 'vs_bag', 'vs_report',
                    'vs_orchestrator']
@@ -84,6 +84,7 @@ def _readme_commands():
 # --- install layout -------------------------------------------------------------------------------
 
 @pytest.mark.parametrize('pkg', PACKAGES)
+@pytest.mark.system
 def test_package_is_installed_in_isolated_prefix(pkg):
     from ament_index_python.packages import get_package_prefix, get_package_share_directory
     prefix = Path(get_package_prefix(pkg)).resolve()
@@ -93,6 +94,7 @@ def test_package_is_installed_in_isolated_prefix(pkg):
 
 
 @pytest.mark.parametrize('pkg', PYTHON_PACKAGES)
+@pytest.mark.system
 def test_python_package_imports_from_install_with_its_executables(pkg):
     spec = importlib.util.find_spec(pkg)
     assert spec is not None, f'{pkg} not importable: is scripts/ros-env.sh sourced?'
@@ -102,6 +104,7 @@ def test_python_package_imports_from_install_with_its_executables(pkg):
         assert exe.is_file() and os.access(exe, os.X_OK), f'ros2 run {pkg} {entry.name}: {exe} missing'
 
 
+@pytest.mark.system
 def test_vs_core_ships_data_yaml(tmp_path):
     """package_data really carries vs_core/data/*.yaml: build a copy with a probe file."""
     copy = tmp_path / 'vs_core'
@@ -125,6 +128,7 @@ def _roundtrip(msg):
     return deserialize_message(data, type(msg))
 
 
+@pytest.mark.system
 def test_feature_points_fields_and_roundtrip():
     from vs_interfaces.msg import FeaturePoints
     assert FeaturePoints.get_fields_and_field_types() == {
@@ -139,6 +143,7 @@ def test_feature_points_fields_and_roundtrip():
     assert list(_roundtrip(msg).depth) == [1.0, 1.5, 2.25]
 
 
+@pytest.mark.system
 def test_episode_result_fields_and_roundtrip():
     from vs_interfaces.msg import EpisodeResult
     expected = {
@@ -156,6 +161,7 @@ def test_episode_result_fields_and_roundtrip():
     assert _roundtrip(msg) == msg
 
 
+@pytest.mark.system
 def test_controller_status_codes_and_roundtrip():
     from vs_interfaces.msg import ControllerStatus
     names = ['OK', 'WAITING_FOR_GOAL', 'WAITING_FOR_CAMERA_INFO', 'STALE_INPUT', 'MALFORMED_INPUT',
@@ -169,6 +175,7 @@ def test_controller_status_codes_and_roundtrip():
     assert back.error_px != back.error_px  # NaN survives
 
 
+@pytest.mark.system
 def test_start_episode_service_roundtrip():
     from vs_interfaces.srv import StartEpisode
     assert StartEpisode.Request.get_fields_and_field_types() == {
@@ -185,6 +192,7 @@ def test_start_episode_service_roundtrip():
     assert _roundtrip(response) == response
 
 
+@pytest.mark.system
 def test_feature_points_travel_over_a_private_domain(ros_domain_id):
     import rclpy
     from rclpy.context import Context
@@ -223,6 +231,7 @@ def test_feature_points_travel_over_a_private_domain(ros_domain_id):
 # --- package manifests and dependency rules -------------------------------------------------------
 
 @pytest.mark.parametrize('pkg', PACKAGES)
+@pytest.mark.system
 def test_package_manifest_is_valid(pkg):
     package = _parse_package(pkg)
     package.validate()
@@ -234,6 +243,7 @@ def test_package_manifest_is_valid(pkg):
 
 
 @pytest.mark.parametrize('pkg', PYTHON_PACKAGES)
+@pytest.mark.system
 def test_python_package_skeleton(pkg):
     base = ROOT / 'src' / pkg
     assert (base / 'resource' / pkg).is_file()
@@ -248,29 +258,95 @@ def test_python_package_skeleton(pkg):
     assert ast.literal_eval(keywords['extras_require']) == {'test': ['pytest']}
 
 
-def test_vs_controllers_never_depends_on_vs_sim():
-    assert 'vs_sim' not in _all_dependency_names(_parse_package('vs_controllers'))
-    for path in (ROOT / 'src' / 'vs_controllers').rglob('*.py'):
-        assert 'vs_sim' not in _imported_modules(path), path
+NODE_PACKAGE_DEPENDENCIES = frozenset({'vs_graph', 'vs_core', 'vs_interfaces'})
+ALLOWED_DEPENDENCIES = {
+    'vs_orchestrator': frozenset({'vs_report', 'vs_bag', 'vs_sim', 'vs_controllers', 'vs_metrics', 'vs_perception',
+                                  'vs_graph', 'vs_core', 'vs_interfaces'}),
+    'vs_bag': frozenset({'vs_controllers', 'vs_metrics', 'vs_graph', 'vs_core', 'vs_interfaces'}),
+    'vs_report': frozenset({'vs_core'}),
+    'vs_sim': NODE_PACKAGE_DEPENDENCIES,
+    'vs_controllers': NODE_PACKAGE_DEPENDENCIES,
+    'vs_metrics': NODE_PACKAGE_DEPENDENCIES,
+    'vs_perception': NODE_PACKAGE_DEPENDENCIES,
+    'vs_graph': frozenset({'vs_core', 'vs_interfaces'}),
+    'vs_core': frozenset(),
+    'vs_interfaces': frozenset(),
+}
+"""The project's packages each package may import and declare, besides itself: the tools over the nodes, the nodes
+over vs_graph, everything over vs_core. Nothing imports vs_orchestrator; vs_controllers never imports vs_sim."""
+ROS_FREE_PACKAGES = ('vs_core',)
+"""Packages that import and declare no ROS package (the batch engine and the unit tier run without ROS)."""
+ROSDEP_KEYS = {
+    'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'cv2': 'python3-opencv', 'pandas': 'python3-pandas',
+    'matplotlib': 'python3-matplotlib', 'tqdm': 'python3-tqdm', 'setuptools': 'python3-setuptools',
+    'rosbags': 'python3-rosbags-pip',
+}
+"""Third-party module -> its rosdep key in rosdistro's rosdep/python.yaml. A ROS package is its own key."""
+PIP_ONLY = ('pyarrow', 'mcap', 'lz4', 'zstandard', 'distributed')
+"""Modules rosdistro has no key for: a package.xml says so in a comment `<!-- name: pip only ... -->`."""
 
 
-def test_vs_core_manifest_has_no_ros_dependency():
-    ament_packages = _ros_module_names()
-    names = _all_dependency_names(_parse_package('vs_core'))
-    assert 'python3-numpy' in names
-    assert all(n.startswith('python3-') and not _is_ros_module(n, ament_packages) for n in names), names
+def _imports_by_module(paths):
+    """{top-level module: [files that import it]} over the source files ``paths``."""
+    found = {}
+    for path in paths:
+        for name in _imported_modules(path):
+            found.setdefault(name, []).append(str(path.relative_to(ROOT)))
+    return found
 
 
-def test_vs_core_sources_import_no_ros_module():
-    ament_packages = _ros_module_names()
-    offenders = {}
-    for path in (ROOT / 'src' / 'vs_core').rglob('*.py'):
-        bad = sorted(n for n in _imported_modules(path) if _is_ros_module(n, ament_packages))
-        if bad:
-            offenders[str(path.relative_to(ROOT))] = bad
-    assert not offenders
+@pytest.mark.unit
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_package_imports_and_declares_only_the_allowed_project_packages(pkg):
+    """The layering, from the AST of every module (imports inside functions too) and from package.xml."""
+    allowed = ALLOWED_DEPENDENCIES[pkg] | {pkg}
+    imports = _imports_by_module((ROOT / 'src' / pkg).rglob('*.py'))
+    declared = _all_dependency_names(_parse_package(pkg))
+    wrong = [f'imports {m} ({", ".join(files)})' for m, files in sorted(imports.items())
+             if m in PACKAGES and m not in allowed]
+    wrong += [f'package.xml declares {m}' for m in sorted(declared & set(PACKAGES) - allowed)]
+    if pkg in ROS_FREE_PACKAGES:
+        ament_packages = _ros_module_names()
+        wrong += [f'imports the ROS module {m} ({", ".join(files)})' for m, files in sorted(imports.items())
+                  if m not in PACKAGES and _is_ros_module(m, ament_packages)]
+        wrong += [f'package.xml declares the ROS package {n}' for n in sorted(declared)
+                  if not n.startswith('python3-') or _is_ros_module(n, ament_packages)]
+    assert not wrong, f'{pkg}: ' + '; '.join(wrong)
 
 
+@pytest.mark.unit
+@pytest.mark.parametrize('pkg', PYTHON_PACKAGES)
+def test_package_declares_every_module_it_imports(pkg):
+    """So that `rosdep install --from-paths src` brings what the code imports: its code's imports as exec
+    dependencies, setup.py's as build tools, by ROSDEP_KEYS; a PIP_ONLY module in a comment."""
+    base = ROOT / 'src' / pkg
+    package = _parse_package(pkg)
+    manifest = (base / 'package.xml').read_text()
+    ros_packages = _ros_module_names() | set(PACKAGES)
+    groups = [
+        ('exec_depend', {d.name for d in package.exec_depends},
+         _imports_by_module(p for p in base.rglob('*.py') if p != base / 'setup.py')),
+        ('buildtool_depend', {d.name for d in package.build_depends + package.buildtool_depends},
+         _imports_by_module([base / 'setup.py'])),
+    ]
+    missing = []
+    for tag, keys, imports in groups:
+        for module, files in sorted(imports.items()):
+            where = ', '.join(files)
+            if module == pkg or module in sys.stdlib_module_names:
+                continue
+            if module in PIP_ONLY:
+                if not re.search(rf'<!--\s*{module}: pip only', manifest):
+                    missing.append(f'a comment <!-- {module}: pip only ... --> ({where})')
+            elif module in ROSDEP_KEYS or module in ros_packages:
+                key = ROSDEP_KEYS.get(module, module)
+                if key not in keys:
+                    missing.append(f'<{tag}>{key}</{tag}> ({where})')
+            else:
+                missing.append(f'{module} ({where}) is in neither ROSDEP_KEYS nor PIP_ONLY: look its key up in rosdistro')
+    assert not missing, f'src/{pkg}/package.xml lacks: ' + '; '.join(missing)
+
+@pytest.mark.system
 def test_importing_all_of_vs_core_loads_no_ros_module():
     probe = (
         'import json, pkgutil, sys, importlib\n'
@@ -289,6 +365,7 @@ def test_importing_all_of_vs_core_loads_no_ros_module():
 
 @pytest.mark.parametrize('inherited', [{}, {'_ROS_WHEELS_BOOTSTRAP_COMPLETE': '1', 'LD_LIBRARY_PATH': ''}],
                          ids=['clean', 'guard-without-library-path'])
+@pytest.mark.system
 def test_env_script_gives_a_working_ros_environment(inherited):
     probe = ('import json, os, rclpy.serialization as s\n'
              'from vs_interfaces.msg import FeaturePoints\n'
@@ -302,11 +379,92 @@ def test_env_script_gives_a_working_ros_environment(inherited):
     assert json.loads(out.stdout.splitlines()[-1]) == [True, 'LOCALHOST']
 
 
-def test_network_rule_holds_in_this_session():
-    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+PROGRAM_PROBE = ('import importlib, os, runpy, sys\n'
+                 'target = sys.argv[1]\n'
+                 'runpy.run_path(target, run_name="probe") if target.endswith(".py") else importlib.import_module(target)\n'
+                 f'print(os.environ.get("{RANGE}"))\n')
+PYTEST_PROBE = f'''import os, subprocess, sys
+from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.system
+
+
+def test_a_started_process_sees_the_rule():
+    child = 'import os; print(os.environ.get("{RANGE}"))'
+    seen = subprocess.run([sys.executable, '-c', child], check=True, capture_output=True, text=True).stdout
+    Path(os.environ['VS_PROBE_OUT']).write_text(seen.strip())
+'''
+
+
+def _env_without_range(**extra):
+    env = {k: v for k, v in os.environ.items() if k not in (RANGE, 'PYTEST_ADDOPTS')}
+    env.update(extra)
+    return env
+
+
+def _is_main_guard(node):
+    return isinstance(node, ast.If) and ast.unparse(node.test).replace("'", '"') == '__name__ == "__main__"'
+
+
+def _programs_that_may_load_ros():
+    """Python programs that may load rclpy: benchmarks/*.py and modules of src/ with a __main__ block that import
+    (anywhere in them) a ROS module or a project package other than vs_core. Module names or benchmark paths."""
+    ament_packages = _ros_module_names()
+    candidates = [(path, str(path.relative_to(ROOT))) for path in sorted((ROOT / 'benchmarks').glob('*.py'))]
+    for path in sorted((ROOT / 'src').glob('*/*/**/*.py')):
+        if any(_is_main_guard(node) for node in ast.parse(path.read_text()).body):
+            candidates.append((path, '.'.join(path.relative_to(ROOT / 'src').with_suffix('').parts[1:])))
+    return [name for path, name in candidates
+            if any(m != 'vs_core' and (m in PACKAGES or _is_ros_module(m, ament_packages)) for m in _imported_modules(path))]
+
+
+@pytest.mark.system
+def test_every_program_that_may_load_ros_defaults_the_network_rule():
+    """Started with the variable unset, each such program has set LOCALHOST once its module code has run (before its
+    main can initialise rclpy). scripts/ros-env.sh: test_env_script_gives_a_working_ros_environment."""
+    programs = _programs_that_may_load_ros()
+    assert {'vs_orchestrator.cli', 'vs_bag.cli'} <= set(programs), programs
+    seen = {}
+    for program in programs:
+        out = subprocess.run([sys.executable, '-c', PROGRAM_PROBE, program], cwd=ROOT, env=_env_without_range(),
+                             check=True, capture_output=True, text=True)
+        seen[program] = out.stdout.splitlines()[-1]
+    assert seen == dict.fromkeys(programs, 'LOCALHOST')
+
+
+@pytest.mark.system
+def test_makefile_recipes_default_the_network_rule():
+    """`make run`, `make test` and `make bench` (and .ci/run through `make test`) start their processes with it."""
+    probe = f'vs-probe-range: ; @printf "%s\\n" "$${RANGE}"'
+    out = subprocess.run(['make', '-s', '--no-print-directory', '--eval', probe, 'vs-probe-range'], cwd=ROOT,
+                         env=_env_without_range(), check=True, capture_output=True, text=True)
+    assert out.stdout.splitlines() == ['LOCALHOST']
+
+
+@pytest.mark.system
+@pytest.mark.parametrize('preset', [None, 'SUBNET'], ids=['unset', 'subnet'])
+def test_a_pytest_session_gives_its_processes_the_network_rule(tmp_path, preset):
+    """A session of this suite (a copy of its conftest.py and pytest.ini) started without the variable gives LOCALHOST
+    to the processes its tests start; started with another value it refuses to run any test (exit code 4)."""
+    shutil.copy(ROOT / 'tests' / 'conftest.py', tmp_path)
+    shutil.copy(ROOT / 'pytest.ini', tmp_path)
+    (tmp_path / 'test_probe.py').write_text(PYTEST_PROBE)
+    seen = tmp_path / 'seen'
+    env = _env_without_range(VS_PROBE_OUT=str(seen), **({RANGE: preset} if preset else {}))
+    proc = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider', 'test_probe.py'],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    if preset is None:
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert seen.read_text() == 'LOCALHOST'
+    else:
+        assert proc.returncode == 4, proc.stdout + proc.stderr
+        assert f'{RANGE}={preset!r}' in proc.stdout + proc.stderr and not seen.exists()
 
 @pytest.mark.parametrize('name', sorted(WRAPPERS))
+@pytest.mark.system
 def test_wrapper_sources_env_script_and_runs_module(name):
     wrapper = ROOT / '.venv' / 'bin' / name
     assert wrapper.is_file() and os.access(wrapper, os.X_OK)
@@ -318,6 +476,7 @@ def test_wrapper_sources_env_script_and_runs_module(name):
 
 # --- README / CI contract -------------------------------------------------------------------------
 
+@pytest.mark.system
 def test_readme_starts_with_the_two_commands_ci_and_makefile_use():
     commands = _readme_commands()
     assert commands == ['make run', 'make test']
@@ -338,6 +497,7 @@ def test_readme_starts_with_the_two_commands_ci_and_makefile_use():
 
 @pytest.mark.slow
 @pytest.mark.skipif(os.environ.get('VS_CLEAN_CLONE_TEST') != '1', reason='set VS_CLEAN_CLONE_TEST=1 (minutes)')
+@pytest.mark.system
 def test_clean_clone_sets_up_from_scratch(tmp_path):
     """Clone HEAD (of VS_CLEAN_CLONE_SOURCE, default this repo) and run the set-up with a fresh venv."""
     source = os.environ.get('VS_CLEAN_CLONE_SOURCE', str(ROOT))
