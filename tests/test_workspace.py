@@ -361,6 +361,25 @@ def test_importing_all_of_vs_core_loads_no_ros_module():
     assert [m for m in loaded if _is_ros_module(m, ament_packages)] == []
 
 
+SPEC_CITATION = re.compile(r'docs/spec\.md((?:,?\s*"[^"\n]+")+)')
+
+
+@pytest.mark.unit
+def test_every_citation_of_the_spec_finds_its_section():
+    """A section that code, tests, configs or docs cite (docs/spec.md, then its name in quotes) is a heading there."""
+    headings = set(re.findall(r'^#+ (.+?)\s*$', (ROOT / 'docs' / 'spec.md').read_text(), re.M))
+    files = [p for top in ('src', 'tests', 'configs', 'docs') for p in (ROOT / top).rglob('*')
+             if p.is_file() and p.suffix in ('.py', '.yaml', '.msg', '.srv', '.md') and p.name != 'spec.md']
+    cited, unknown = 0, []
+    for path in [*files, ROOT / 'README.md']:
+        for match in SPEC_CITATION.finditer(path.read_text()):
+            for section in re.findall(r'"([^"]+)"', match.group(1)):
+                cited += 1
+                if section not in headings:
+                    unknown.append(f'{path.relative_to(ROOT)}: "{section}"')
+    assert cited and not unknown, unknown
+
+
 # --- environment ----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize('inherited', [{}, {'_ROS_WHEELS_BOOTSTRAP_COMPLETE': '1', 'LD_LIBRARY_PATH': ''}],
