@@ -100,3 +100,4 @@ def test_an_invalid_parameter_stops_the_executable_with_its_name(ros_domain_id):
                          env=env, capture_output=True, text=True, timeout=30, start_new_session=True)
     assert out.returncode == 2
     assert "control_rate_hz" in out.stderr and "> 0" in out.stderr
+

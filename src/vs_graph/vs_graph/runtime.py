@@ -20,6 +20,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from vs_graph.params import ParameterError
 
+DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 PARENT_PID_ENV = "VS_PARENT_PID"
 PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 EXECUTOR_ENV = "VS_EXECUTOR"
@@ -93,7 +94,10 @@ def run_node(make_node: Callable[[Context], object], args: list[str] | None = No
     message names it). The node's ``close()`` (if any) runs before it is destroyed. SIGINT and
     SIGTERM only set a flag that the loop sees after the current callback (rclpy's own handlers
     raise KeyboardInterrupt inside whatever callback runs, which the executor then logs as fatal).
+    DDS discovery stays on this host unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise (export
+    SUBNET to reach a camera or an arm on another machine).
     """
+    os.environ.setdefault(DISCOVERY_RANGE_ENV, "LOCALHOST")
     stop = []
     previous = {sig: signal.signal(sig, lambda signum, frame: stop.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
     context = Context()
