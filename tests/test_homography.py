@@ -7,7 +7,6 @@ normalised coordinates to current ones.
 
 import itertools
 import re
-import time
 
 import cv2
 import numpy as np
@@ -571,8 +570,9 @@ def test_batch_of_many_equals_batch_of_one(n_points):
     assert np.array_equal(sel2[0].reshape(96, 3, 3), sel3[0])
 
 
-def test_benchmark_batch_8192(capsys):
-    """Time per call at batch 8192, 4 points (reported, not asserted), and large-batch determinism."""
+def test_a_large_batch_equals_its_rows_alone():
+    """Batch 8192, 4 points (timed in benchmarks/bench_core_backends.py): every result finite and
+    nearly every selection found; sampled rows equal the same episode computed alone."""
     rng = np.random.default_rng(60)
     size = 8192
     f_star = project(SQUARE_GOAL)
@@ -580,27 +580,9 @@ def test_benchmark_batch_8192(capsys):
     f = np.array([project(SQUARE_GOAL @ R.T + t) for R, t in poses]) + rng.normal(scale=0.5, size=(size, 4, 2))
     m_star = normalised_points(f_star, FOCAL)
     state = HomographyState.initial(size)
-
-    def best_of(fn, repeats=15):
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            out = fn()
-            times.append(time.perf_counter() - t0)
-        return min(times) * 1e3, out
-
-    t_est, (H, ok) = best_of(lambda: estimate_homography(f, f_star, FOCAL))
-    t_dec, dec = best_of(lambda: decompose_homography(H))
-    t_sel, sel = best_of(lambda: select_solution(dec, m_star, state))
-    t_all, _ = best_of(lambda: select_solution(decompose_homography(estimate_homography(f, f_star, FOCAL)[0]), m_star, state))
-    f6 = np.concatenate([f, f[:, :2] + 5.0], axis=1)
-    t_est6, _ = best_of(lambda: estimate_homography(f6, np.concatenate([f_star, f_star[:2] + 5.0]), FOCAL), 3)
-    with capsys.disabled():
-        print(
-            f"\n[homography @ batch {size}, 4 points] estimate {t_est:.2f} ms, decompose {t_dec:.2f} ms, "
-            f"select {t_sel:.2f} ms, all three {t_all:.2f} ms ({t_all / size * 1e3:.2f} us/episode); "
-            f"estimate with 6 points (SVD path) {t_est6:.1f} ms"
-        )
+    H, ok = estimate_homography(f, f_star, FOCAL)
+    dec = decompose_homography(H)
+    sel = select_solution(dec, m_star, state)
     assert ok.all() and sel[3].mean() > 0.99
     for a in (H, dec.R, dec.t_over_d, dec.n, sel[0], sel[1], sel[2]):
         assert np.isfinite(a).all()

@@ -10,12 +10,11 @@ collinear, mirrored, pure rotations, extreme scales), so every branch of the alg
 
 import collections
 import math
-import time
 
 import numpy as np
 import pytest
 
-from vs_core import control, engine, gains, tasks
+from vs_core import backends, control, engine, gains, tasks
 from vs_core import homography as hg
 from vs_core.camera import project
 from vs_core.geometry import axis_rotation, make_pose, se3_exp, so3_exp
@@ -44,19 +43,20 @@ def assert_rows_identical(one, many, i, what):
 
 @pytest.fixture
 def runs(monkeypatch):
-    """Counts the algorithm runs by path: "floats" (a small batch, episode by episode on Python
-    floats), "fallback" (a small batch that Python raised on, run on arrays instead) and "arrays"
-    (larger batches)."""
+    """Counts the runs of vs_core.homography's algorithms by path: "floats" (a small batch,
+    episode by episode on Python floats), "fallback" (a small batch that Python raised on, run on
+    arrays instead) and "arrays" (larger batches)."""
     counts = collections.Counter()
-    run = hg._run
+    run = backends.run
 
     def counting(algorithm, batch, inputs, *args):
         xp, out = run(algorithm, batch, inputs, *args)
-        small = 0 < math.prod(batch) <= hg._FLOAT_BATCH
-        counts["floats" if isinstance(xp, hg._Floats) else "fallback" if small else "arrays"] += 1
+        if algorithm.__module__ == hg.__name__:
+            small = 0 < math.prod(batch) <= backends.FLOAT_BATCH
+            counts["floats" if isinstance(xp, backends.Floats) else "fallback" if small else "arrays"] += 1
         return xp, out
 
-    monkeypatch.setattr(hg, "_run", counting)
+    monkeypatch.setattr(backends, "run", counting)
     return counts
 
 
@@ -163,7 +163,7 @@ def test_a_one_ulp_change_on_the_float_path_is_caught(monkeypatch):
     rng = np.random.default_rng(1)
     f, f_star, _ = features(rng, 4, 34)
     H, ok = hg.estimate_homography(f, f_star, FOCAL)
-    monkeypatch.setattr(hg._Floats, "sqrt", staticmethod(lambda x: math.nextafter(math.sqrt(x), math.inf)))
+    monkeypatch.setattr(backends.Floats, "sqrt", staticmethod(lambda x: math.nextafter(math.sqrt(x), math.inf)))
     differ = [not identical(hg.estimate_homography(f[i : i + 1], f_star[i : i + 1], FOCAL)[0][0], H[i]) for i in range(34)]
     assert sum(differ) > 10
 
@@ -193,7 +193,7 @@ def test_estimate_batch_of_one_equals_its_row(n_points, runs):
     assert runs["floats"] + runs["fallback"] == 3 * size
     assert runs["fallback"] <= (0 if n_points == 4 else 3 * 3 * 5)  # (N > 4: x / 0 in the isotropy of 0 points)
     # small batches: each episode on Python floats, or all on arrays where one raises
-    for k in range(2, hg._FLOAT_BATCH + 2):
+    for k in range(2, backends.FLOAT_BATCH + 2):
         for start in (0, 5, 20):
             rows = slice(start, start + k)
             assert all(identical(a, b[rows]) for a, b in zip(hg.estimate_homography(f[rows], f_star[rows], FOCAL), many))
@@ -238,7 +238,7 @@ def test_decompose_batch_of_one_equals_its_row(runs):
     # only H of rank <= 1 (a unit vector of 0) raised on Python floats
     low_rank = sum(np.isfinite(h).all() and np.linalg.matrix_rank(h) <= 1 for h in H)
     assert 0 < runs["fallback"] <= 2 * low_rank
-    for k in range(2, hg._FLOAT_BATCH + 2):
+    for k in range(2, backends.FLOAT_BATCH + 2):
         for rows in (slice(34, 34 + k), slice(50, 50 + k)):
             small = hg.decompose_homography(H[rows])
             assert all(identical(getattr(small, f), getattr(many, f)[rows]) for f in fields)
@@ -388,36 +388,3 @@ def test_law_batch_of_one_equals_its_row_over_an_episode(method, interaction, ru
         state = out.state
     assert {"OK", "HOMOGRAPHY_FAILED", "NO_VALID_DECOMPOSITION"} <= set(statuses), statuses
     assert runs["floats"] == 12 * (2 * size + 2) and runs["fallback"] == 0
-
-
-def test_benchmark_batch_of_one(capsys, runs):
-    """Median time per call at batch one, 4 points (reported, not asserted)."""
-    scene = Scene()
-    goal = engine.scene_goal(scene)
-    f = project(camera_points(tasks.start_pose("t1", np.array([60.0])), scene.target_points), scene.focal_px)
-    z = np.full((1, 4), 1.4)
-    state = hg.HomographyState.initial((1,))
-    H, _ = hg.estimate_homography(f, goal.features, FOCAL)
-    dec = hg.decompose_homography(H)
-    m_star = hg.normalised_points(goal.features, FOCAL)[None]
-    kd, vs25 = (control.make_law(m, goal, gains.load_gains(m)) for m in ("kd", "2.5d"))
-
-    def median_us(fn, n=300):
-        times = []
-        for _ in range(n):
-            t0 = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t0)
-        return np.median(times) * 1e6
-
-    figures = {
-        "estimate": median_us(lambda: hg.estimate_homography(f, goal.features, FOCAL)),
-        "decompose": median_us(lambda: hg.decompose_homography(H)),
-        "select": median_us(lambda: hg.select_solution(dec, m_star, state)),
-        "step": median_us(lambda: hg.homography_step(f, goal.features, state, FOCAL)),
-        "KD law": median_us(lambda: kd(f, z, state)),
-        "2.5D law": median_us(lambda: vs25(f, z, state)),
-    }
-    with capsys.disabled():
-        print("\n[homography @ batch 1, 4 points, median] " + ", ".join(f"{k} {v:.0f} us" for k, v in figures.items()))
-    assert runs["arrays"] == 0 and runs["fallback"] == 0

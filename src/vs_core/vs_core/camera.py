@@ -6,9 +6,9 @@ camera optical frame (x right, y down, z forward). The image plane is unbounded.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from vs_core import backends
 
 FOCAL_PX = 780.0
 """Paper section 6: focal length 7.8 mm over 10 um pixels."""
@@ -31,9 +31,10 @@ def project(X_c: np.ndarray, focal_px: float | np.ndarray = FOCAL_PX) -> np.ndar
 def interaction_matrix(f: np.ndarray, z: np.ndarray, focal_px: float | np.ndarray = FOCAL_PX) -> np.ndarray:
     """Interaction matrix L (..., 2N, 6) of N pixel points, with ``f_dot = L @ (v, w)``.
 
-    f (..., N, 2) [px], z (..., N) [m]; rows are interleaved (u_0, v_0, u_1, v_1, ...), the
-    order of ``f.reshape(..., 2N)``. The camera twist (v, w) is in the camera frame.
-    This is -1 times the paper's eq. 2 (its J maps the twist of the points, see docs/spec.md).
+    f (..., N, 2) [px], z (..., N) [m], focal_px () or (...) [px]; their batch axes broadcast.
+    Rows are interleaved (u_0, v_0, u_1, v_1, ...), the order of ``f.reshape(..., 2N)``. The
+    camera twist (v, w) is in the camera frame. This is -1 times the paper's eq. 2 (its J maps
+    the twist of the points, see docs/spec.md). A zero depth gives inf in its point's rows.
     """
     f = np.asarray(f, dtype=float)
     z = np.asarray(z, dtype=float)
@@ -41,28 +42,17 @@ def interaction_matrix(f: np.ndarray, z: np.ndarray, focal_px: float | np.ndarra
         raise ValueError(f"f must have shape (..., N, 2), got {f.shape}")
     if z.shape[-1:] != f.shape[-2:-1]:
         raise ValueError(f"z must have shape (..., {f.shape[-2]}) to match f {f.shape}, got {z.shape}")
-    lam = np.asarray(focal_px, dtype=float)[..., None]
-    u, v = f[..., 0], f[..., 1]
-    shape = np.broadcast_shapes(u.shape, z.shape, lam.shape)
-    u, v, z = np.broadcast_to(u, shape), np.broadcast_to(v, shape), np.broadcast_to(z, shape)
-    if math.prod(shape[:-1]) == 1:  # one episode (a node's call): the same operations on Python floats
-        try:
-            rows = _interaction_rows(u.ravel().tolist(), v.ravel().tolist(), z.ravel().tolist(), float(lam.ravel()[0]))
-            return np.array(rows).reshape(shape[:-1] + (2 * shape[-1], 6))
-        except ZeroDivisionError:  # numpy gives inf there: take the array path
-            pass
-    lam = np.broadcast_to(lam, shape)
-    zero = np.zeros(shape)
-    row_u = np.stack([-lam / z, zero, u / z, u * v / lam, -(lam**2 + u**2) / lam, v], -1)
-    row_v = np.stack([zero, -lam / z, v / z, (lam**2 + v**2) / lam, -u * v / lam, -u], -1)
-    return np.stack([row_u, row_v], -2).reshape(shape[:-1] + (2 * shape[-1], 6))
+    lam = np.asarray(focal_px, dtype=float)
+    batch = np.broadcast_shapes(f.shape[:-2], z.shape[:-1], lam.shape)
+    xp, rows = backends.run(_interaction_rows, batch, [(f, 2), (z, 1), (lam, 0)])
+    return xp.pack(rows)
 
 
-def _interaction_rows(u: list, v: list, z: list, lam: float) -> list:
-    """The rows of ``interaction_matrix`` for one episode, on Python floats, bit-identical to the
-    array expressions (numpy's x**2 is x * x)."""
+def _interaction_rows(xp, f: list, z: list, lam) -> list:
+    """``interaction_matrix`` on trees (vs_core.backends): N points [u, v], N depths, the focal
+    length -> 2N rows of 6."""
     rows = []
-    for ui, vi, zi in zip(u, v, z):
-        rows.append([-lam / zi, 0.0, ui / zi, ui * vi / lam, -(lam * lam + ui * ui) / lam, vi])
-        rows.append([0.0, -lam / zi, vi / zi, (lam * lam + vi * vi) / lam, -ui * vi / lam, -ui])
+    for (u, v), zi in zip(f, z):
+        rows.append([-lam / zi, 0.0, u / zi, u * v / lam, -(lam * lam + u * u) / lam, v])
+        rows.append([0.0, -lam / zi, v / zi, (lam * lam + v * v) / lam, -u * v / lam, -u])
     return rows

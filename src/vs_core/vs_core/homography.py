@@ -22,14 +22,10 @@ Conventions (shared by the whole project)
   (H m*)_z = z / z* > 0 for every point in front of both cameras.
 
 Batching: every function accepts leading batch axes and processes each batch element on its own
-(no reduction across the batch) with elementwise arithmetic (+ - * / sqrt, comparisons), so an
-element's result is bit-identical whether it is computed alone or inside a batch. The algorithms
-are written once, on nested lists (vectors, matrices, point sets) whose scalars are either (B,)
-arrays, one entry per episode (``_Arrays``), or, for a small batch (a controller node's batch of
-one), Python floats, one episode after the other (``_Floats``): the same IEEE operations in the
-same order, so the two agree bit for bit, and Python floats are several times faster than numpy
-on short arrays. Where Python raises instead of giving inf or NaN (x / 0, only on degenerate
-input), that call runs on arrays.
+(no reduction across the batch). The algorithms are written once, on nested lists (vectors,
+matrices, point sets), and run on either backend of vs_core.backends: (B,) arrays for a batch,
+Python floats for a controller node's batch of one; an element's result is bit-identical whatever
+its batch.
 """
 
 from __future__ import annotations
@@ -41,6 +37,8 @@ import math
 import operator
 
 import numpy as np
+
+from vs_core import backends
 
 __all__ = [
     "DEFAULT_FOCAL_PX",
@@ -111,263 +109,12 @@ def _check_focal(focal_px):
     return f
 
 
-# nested lists ("trees") of scalars: a vector is [x, y, z], a matrix a list of rows, a point set
-# a list of points, and so on; every leaf is one scalar quantity of every episode
-
-
-def _leaves(tree):
-    """The scalars of a tree, as a list in row-major order."""
-    if not isinstance(tree, list):
-        return [tree]
-    out = []
-    for t in tree:
-        if not isinstance(t, list):
-            out.append(t)
-        elif isinstance(t[0], list):
-            out.extend(_leaves(t))
-        else:
-            out.extend(t)
-    return out
-
-
-def _tree_shape(tree):
-    shape = []
-    while isinstance(tree, list):
-        shape.append(len(tree))
-        tree = tree[0]
-    return tuple(shape)
-
-
-def _unflatten(template, leaves):
-    """The leaves of the iterator ``leaves``, nested like ``template``."""
-    if isinstance(template, list):
-        return [_unflatten(t, leaves) for t in template]
-    return next(leaves)
-
-
-def _map2(fn, a, b):
-    """fn on the leaves of two equally nested trees."""
-    if isinstance(a, list):
-        return [_map2(fn, x, y) for x, y in zip(a, b)]
-    return fn(a, b)
-
-
-def _split_scalars(a):
-    """Array -> tree of its entries as numpy scalars (numpy semantics: no Python float exceptions)."""
-    if a.ndim == 0:
-        return a[()]
-    return [_split_scalars(x) for x in a] if a.ndim > 1 else list(a)
-
-
-def _split(a):
-    """(*core, B) array -> tree of its (B,) rows (views)."""
-    return [_split(x) for x in a] if a.ndim > 1 else a
-
-
 def _all(masks):
     return functools.reduce(operator.and_, masks)
 
 
 def _any(masks):
     return functools.reduce(operator.or_, masks)
-
-
-# ---------------------------------------------------------------------------------------------
-# the two representations of a batch: the elementwise primitives the algorithms use
-
-
-class _Arrays:
-    """A batch of B episodes at once: every scalar is a (B,) array, or a numpy scalar or Python
-    float constant, which broadcasts."""
-
-    sqrt = staticmethod(np.sqrt)
-    abs = staticmethod(np.abs)
-    copysign = staticmethod(np.copysign)
-    minimum = staticmethod(np.minimum)
-    maximum = staticmethod(np.maximum)
-    isfinite = staticmethod(np.isfinite)
-    not_ = staticmethod(np.logical_not)
-
-    def __init__(self, batch):
-        self.batch = batch
-        self.size = math.prod(batch)
-
-    def unpack(self, a, n_core, copy=True, batch=None):
-        """(batch'..., *core) array, batch' broadcasting to the batch -> tree (core) of (B,) arrays:
-        rows of one contiguous (*core, B) copy, or strided views if not ``copy`` (for an input
-        only chosen from, not computed on); numpy scalars, which broadcast, for an input without
-        batch axes (one goal for all)."""
-        if a.ndim == n_core:
-            return _split_scalars(a)
-        core = a.shape[a.ndim - n_core :]
-        flat = np.moveaxis(np.broadcast_to(a, (self.batch if batch is None else batch) + core).reshape((-1,) + core), 0, -1)
-        return _split(np.ascontiguousarray(flat) if copy else flat)
-
-    def pack(self, tree, dtype=np.float64, batch=None):
-        """Tree (core) of (B,) arrays or constants -> (batch..., *core) array."""
-        leaves = _leaves(tree)
-        out = np.empty((self.size, len(leaves)), dtype)  # written in place: one allocation
-        for i, leaf in enumerate(leaves):
-            out[:, i] = leaf
-        return out.reshape((self.batch if batch is None else batch) + _tree_shape(tree))
-
-    def stacked(self, tree):
-        """Tree (core) -> (B, *core) array, for LAPACK."""
-        return self.pack(tree, batch=(self.size,))
-
-    def unstacked(self, a, n_core):
-        """(B, *core) array -> tree."""
-        return self.unpack(a, n_core, batch=(self.size,))
-
-    def where(self, mask, a, b):
-        """Trees a where ``mask`` (B,) else b; where the mask is uniform, an operand as it is (a
-        constant as numpy scalars: no Python float arithmetic, which raises where numpy's gives
-        inf or NaN, may follow)."""
-        if mask.all():
-            return _as_numpy(a)
-        if not mask.any():
-            return _as_numpy(b)
-        return _map2(lambda x, y: np.where(mask, x, y), a, b)
-
-    @staticmethod
-    def all_finite(xs):
-        """All of the scalars ``xs`` (an iterable) finite: (B,) bool."""
-        return _all([np.isfinite(x) for x in xs])
-
-    def argmin(self, xs):
-        """np.argmin over the list ``xs`` of scalars: (B,) indices."""
-        rows = np.empty((len(xs), self.size))
-        for i, x in enumerate(xs):
-            rows[i] = x
-        return np.argmin(rows, axis=0)
-
-    def choose(self, k, options):
-        """options[k] (a list of equally nested trees), elementwise over the batch ``k`` (B,)."""
-        picked = [x if isinstance(x, np.ndarray) else np.full(self.size, x) for x in _leaves(options[0])]
-        for j in range(1, len(options)):
-            here = k == j
-            if here.any():  # options no episode picks cost nothing
-                picked = [np.where(here, x, y) for x, y in zip(_leaves(options[j]), picked)]
-        return _unflatten(options[0], iter(picked))
-
-
-def _as_numpy(tree):
-    """A tree of numpy arrays or scalars as it is; a constant (a tree of Python floats: the
-    algorithms pass no mixed ones) as numpy scalars."""
-    leaf = tree
-    while isinstance(leaf, list):
-        leaf = leaf[0]
-    if isinstance(leaf, (np.ndarray, np.generic)):
-        return tree
-    return [_as_numpy(t) for t in tree] if isinstance(tree, list) else np.float64(tree)
-
-
-def _fmin(a, b):
-    """np.minimum on floats: NaN propagates, b on ties (minimum(0.0, -0.0) is -0.0)."""
-    return a if a < b or a != a else b
-
-
-def _fmax(a, b):
-    """np.maximum on floats: NaN propagates, b on ties."""
-    return a if a > b or a != a else b
-
-
-def _fargmin(xs):
-    """np.argmin on floats: the first NaN, else the first minimum."""
-    k = 0
-    for i in range(1, len(xs)):
-        if xs[k] != xs[k]:
-            break
-        if xs[i] < xs[k] or xs[i] != xs[i]:
-            k = i
-    return k
-
-
-class _Floats:
-    """The episodes of a small batch one at a time: every scalar is a Python float or bool.
-    ``episodes`` splits an input into one tree per episode and ``pack`` joins the results."""
-
-    sqrt = staticmethod(math.sqrt)
-    abs = staticmethod(abs)
-    copysign = staticmethod(math.copysign)
-    minimum = staticmethod(_fmin)
-    maximum = staticmethod(_fmax)
-    isfinite = staticmethod(math.isfinite)
-    not_ = staticmethod(operator.not_)
-    argmin = staticmethod(_fargmin)
-
-    def __init__(self, batch):
-        self.batch = batch
-
-    def episodes(self, a, n_core, copy=True):
-        """(batch'..., *core) array, batch' broadcasting to the batch -> [tree of Python floats,
-        one per episode]."""
-        lead = a.ndim - n_core
-        if lead == 0:
-            return [a.tolist()] * math.prod(self.batch)
-        if a.shape[:lead] != self.batch:
-            a = np.broadcast_to(a, self.batch + a.shape[lead:])
-            lead = len(self.batch)
-        trees = a.tolist()
-        for _ in range(lead - 1):
-            trees = [t for row in trees for t in row]
-        return trees
-
-    def pack(self, trees, dtype=np.float64):
-        """[tree (core), one per episode] -> (batch..., *core) array."""
-        a = np.array(trees, dtype)
-        return a.reshape(self.batch + a.shape[1:])
-
-    @staticmethod
-    def stacked(tree):
-        return np.array(tree)[None]
-
-    @staticmethod
-    def unstacked(a, n_core):
-        return a[0].tolist()
-
-    @staticmethod
-    def all_finite(xs):
-        return all(map(math.isfinite, xs))
-
-    @staticmethod
-    def where(mask, a, b):
-        return a if mask else b
-
-    @staticmethod
-    def choose(k, options):
-        return options[k]
-
-
-def _by_episode(results):
-    """[result of each episode] -> the results' structure (nested tuples) holding, for each of
-    its trees, the list of the episodes' trees."""
-    if isinstance(results[0], tuple):
-        return tuple(_by_episode([r[i] for r in results]) for i in range(len(results[0])))
-    return results
-
-
-_FLOAT_BATCH = 6
-"""Batches of up to this many episodes run on Python floats, one episode after the other: faster
-than numpy's per-call overhead on short arrays (a controller node's batch of one, an engine's last
-episodes)."""
-
-
-def _run(algorithm, batch, inputs, *args):
-    """``algorithm(xp, *trees, *args)`` on ``inputs`` [(array, number of core axes[, copy]), ...]
-    with batch shape ``batch``; returns (xp, result), to ``xp.pack``. A batch of up to ``_FLOAT_BATCH``
-    episodes runs on Python floats, except where Python raises and IEEE arithmetic gives inf or
-    NaN (x / 0 on degenerate input): then, like any other batch, on arrays."""
-    if 0 < math.prod(batch) <= _FLOAT_BATCH:
-        xp = _Floats(batch)
-        try:
-            trees = zip(*(xp.episodes(*i) for i in inputs))
-            return xp, _by_episode([algorithm(xp, *episode, *args) for episode in trees])
-        except (ZeroDivisionError, ValueError):
-            pass
-    xp = _Arrays(batch)
-    with np.errstate(all="ignore"):
-        return xp, algorithm(xp, *(xp.unpack(*i) for i in inputs), *args)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -644,7 +391,7 @@ def estimate_homography(f, f_star, focal_px=DEFAULT_FOCAL_PX, degeneracy_tol=DEF
         raise ValueError(f"f and f_star must have the same number of points, got {f.shape} and {f_star.shape}")
     focal = _check_focal(focal_px)
     batch = _broadcast_batch([("f", f, 2), ("f_star", f_star, 2)])
-    xp, (h, ok) = _run(_estimate, batch, [(f, 2), (f_star, 2)], focal, degeneracy_tol)
+    xp, (h, ok) = backends.run(_estimate, batch, [(f, 2), (f_star, 2)], focal, degeneracy_tol)
     return xp.pack(h), xp.pack(ok, bool)
 
 
@@ -755,7 +502,7 @@ def decompose_homography(H, rotation_tol=DEFAULT_ROTATION_TOL):
     """
     H = _as_array("H", H, (3, 3))
     batch = H.shape[:-2]
-    xp, (r, t, n, valid, rot) = _run(_decompose, batch, [(H, 2)], rotation_tol)
+    xp, (r, t, n, valid, rot) = backends.run(_decompose, batch, [(H, 2)], rotation_tol)
     return Decomposition(
         R=xp.pack(r), t_over_d=xp.pack(t), n=xp.pack(n), valid=xp.pack(valid, bool), rotation_only=xp.pack(rot, bool)
     )
@@ -886,7 +633,7 @@ def select_solution(dec, m_star, state):
 
     inputs = [(dec.R, 3), (dec.t_over_d, 2), (dec.n, 2), (dec.valid, 1), (dec.rotation_only, 0), (m_star, 2)]
     inputs += _state_inputs(state)
-    xp, selection = _run(_select, batch, inputs)
+    xp, selection = backends.run(_select, batch, inputs)
     return _pack_selection(xp, selection)
 
 
@@ -941,5 +688,5 @@ def homography_step(f, f_star, state, focal_px=DEFAULT_FOCAL_PX):
     if state.batch_shape != batch:
         raise ValueError(f"state batch shape {state.batch_shape} must equal the features' {batch}")
     inputs = [(f, 2), (f_star, 2)] + _state_inputs(state)
-    xp, (h, ok_h, rho, selection) = _run(_step, batch, inputs, focal)
+    xp, (h, ok_h, rho, selection) = backends.run(_step, batch, inputs, focal)
     return xp.pack(h), xp.pack(ok_h, bool), xp.pack(rho), _pack_selection(xp, selection)

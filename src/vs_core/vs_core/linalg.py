@@ -1,15 +1,15 @@
 """Small batched linear algebra, written elementwise over the batch.
 
-Each episode's result is computed by the same sequence of floating-point operations
-whatever the batch size, so a batch of one equals its slice of a batch of many, bit for
-bit, and it is several times faster than LAPACK called once per small matrix.
+Each episode's result is computed by the same sequence of floating-point operations whatever the
+batch size and backend (vs_core.backends), so a batch of one equals its slice of a batch of many,
+bit for bit, and it is several times faster than LAPACK called once per small matrix.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from vs_core import backends
 
 RCOND = 1e-10
 """A Cholesky pivot below RCOND times the largest diagonal of A^T A flags rank deficiency."""
@@ -29,45 +29,35 @@ def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = RCOND) -> tuple[np.ndarra
         raise ValueError(f"A must have shape (..., m, n) with m >= n, got {A.shape}")
     if b.shape[-1:] != A.shape[-2:-1]:
         raise ValueError(f"b must have shape (..., {A.shape[-2]}) to match A {A.shape}, got {b.shape}")
-    m, n = A.shape[-2:]
     multi = b.ndim == A.ndim
-    n_rhs = b.shape[-2] if multi else 1
-    batch = np.broadcast_shapes(A.shape[:-2], b.shape[:-2] if multi else b.shape[:-1])
-    A = np.broadcast_to(A, batch + (m, n))
-    b = np.broadcast_to(b if multi else b[..., None, :], batch + (n_rhs, m))
-    if math.prod(batch) == 1:
-        x, ok = _lstsq_one(A.reshape(m, n).T.tolist(), b.reshape(n_rhs, m).tolist(), rcond)
-        x, ok = np.array(x).reshape(batch + (n_rhs, n)), np.full(batch, ok)
-    else:
-        # Batch-last copies: every product below is a contiguous vector operation over episodes.
-        At = np.moveaxis(A.reshape(-1, m, n), 0, -1).copy()  # (m, n, B)
-        bt = np.swapaxes(np.moveaxis(b.reshape(-1, n_rhs, m), 0, -1), 0, 1).copy()  # (m, k, B)
-        M = [[_dot(At[:, i], At[:, j]) if j <= i else None for j in range(n)] for i in range(n)]
-        y = [_dot(At[:, i], bt) for i in range(n)]
-        scale = np.max(np.stack([M[i][i] for i in range(n)]), axis=0)
-        ok = np.isfinite(scale) & (scale > 0) & np.all(np.isfinite(np.stack(y)), axis=(0, 1))
-        L, ok = _cholesky(M, ok, rcond * np.where(ok, scale, 1.0), np.where, np.sqrt)
-        x = np.where(ok, np.stack(_substitute(L, y)), 0.0)  # (n, k, B)
-        x, ok = np.moveaxis(x, (0, 1), (-1, -2)).reshape(batch + (n_rhs, n)), ok.reshape(batch)
+    if not multi:
+        b = b[..., None, :]
+    batch = np.broadcast_shapes(A.shape[:-2], b.shape[:-2])
+    xp, (x, ok) = backends.run(_lstsq, batch, [(A, 2), (b, 2)], rcond)
+    x, ok = xp.pack(x), xp.pack(ok, bool)
     return (x if multi else x[..., 0, :]), ok
 
 
-def _lstsq_one(cols: list, rhs: list, rcond: float) -> tuple[list, bool]:
-    """One episode (a node's call) on Python floats: columns of A (n lists of m), right-hand sides
-    (k lists of m) -> (x as k lists of n, ok). The vector path's operations in the same order, so
-    bit-identical to it, and ~20x faster than numpy on length-1 arrays."""
+def _lstsq(xp, A: list, b: list, rcond: float) -> tuple[list, object]:
+    """``lstsq`` on trees (vs_core.backends): A as m rows of n, b as k right-hand sides of m ->
+    (x as k solutions of n, ok)."""
+    cols = [list(c) for c in zip(*A)]
     n = len(cols)
     M = [[_dot(cols[i], cols[j]) if j <= i else None for j in range(n)] for i in range(n)]
-    ys = [[_dot(cols[i], r) for i in range(n)] for r in rhs]
-    scale = max(M[i][i] for i in range(n))
-    ok = all(math.isfinite(M[i][i]) for i in range(n)) and scale > 0 and all(math.isfinite(v) for y in ys for v in y)
-    L, ok = _cholesky(M, ok, rcond * (scale if ok else 1.0), lambda c, a, b: a if c else b, math.sqrt)
-    return ([_substitute(L, y) for y in ys] if ok else [[0.0] * n for _ in ys]), ok
+    y = [[_dot(cols[i], r) for i in range(n)] for r in b]
+    diagonal = [M[i][i] for i in range(n)]
+    scale = diagonal[0]
+    for d in diagonal[1:]:
+        scale = xp.maximum(scale, d)
+    ok = xp.all_finite(diagonal) & (scale > 0.0) & xp.all_finite(v for rhs in y for v in rhs)
+    L, ok = _cholesky(xp, M, ok, rcond * xp.where(ok, scale, 1.0))
+    zero = [0.0] * n
+    return [xp.where(ok, _substitute(L, rhs), zero) for rhs in y], ok
 
 
-def _cholesky(M, ok, floor, where, sqrt):
-    """Lower factor L (nested lists) of M (lower triangle as nested lists, entries (B,) arrays or
-    floats); ``ok`` cleared where a pivot falls below ``floor``."""
+def _cholesky(xp, M, ok, floor):
+    """Lower factor L (nested lists) of M (its lower triangle as nested lists); ``ok`` cleared
+    where a pivot falls below ``floor``."""
     n = len(M)
     L = [[None] * n for _ in range(n)]
     for j in range(n):
@@ -75,7 +65,7 @@ def _cholesky(M, ok, floor, where, sqrt):
         for k in range(j):
             d = d - L[j][k] * L[j][k]
         ok = ok & (d > floor)
-        L[j][j] = sqrt(where(ok, d, 1.0))
+        L[j][j] = xp.sqrt(xp.where(ok, d, 1.0))
         for i in range(j + 1, n):
             s = M[i][j]
             for k in range(j):
@@ -85,7 +75,7 @@ def _cholesky(M, ok, floor, where, sqrt):
 
 
 def _substitute(L, y):
-    """x with L L^T x = y, by forward then back substitution (entries arrays or floats)."""
+    """x with L L^T x = y, by forward then back substitution."""
     n = len(L)
     z = [None] * n
     for i in range(n):
@@ -102,9 +92,9 @@ def _substitute(L, y):
     return x
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Sum over the first axis of a * b, in a fixed sequential order (np.sum's pairwise
-    order depends on the memory layout, hence on the batch size)."""
+def _dot(a: list, b: list):
+    """Sum of a[k] * b[k] in a fixed sequential order (np.sum's pairwise order depends on the
+    memory layout, hence on the batch size)."""
     s = a[0] * b[0]
     for k in range(1, len(a)):
         s = s + a[k] * b[k]
