@@ -267,6 +267,9 @@ def opencv_solutions(H):
     return [(np.asarray(r), np.asarray(tt).ravel(), np.asarray(nn).ravel()) for r, tt, nn in zip(Rs, ts, ns)]
 
 
+PERMUTATIONS_4 = np.array(list(itertools.permutations(range(4))))
+
+
 def test_matches_opencv_decomposition():
     rng = np.random.default_rng(30)
     compared = 0
@@ -280,12 +283,10 @@ def test_matches_opencv_decomposition():
         dec = decompose_homography(H)
         cv = opencv_solutions(H)
         assert len(cv) == 4 and dec.valid.all()
-        ours = list(zip(dec.R, dec.t_over_d, dec.n))
-
-        def dist(a, b):
-            return max(np.abs(a[0] - b[0]).max(), np.abs(a[1] - b[1]).max(), np.abs(a[2] - b[2]).max())
-
-        best = min(max(dist(ours[k], cv[p[k]]) for k in range(4)) for p in itertools.permutations(range(4)))
+        ours = np.concatenate([dec.R.reshape(4, 9), dec.t_over_d, dec.n], axis=1)
+        theirs = np.array([np.concatenate([r.ravel(), t, n]) for r, t, n in cv])
+        dist = np.abs(ours[:, None] - theirs[None]).max(-1)  # (ours, OpenCV's): the largest entry difference
+        best = dist[np.arange(4), PERMUTATIONS_4].max(-1).min()
         assert best < 1e-8
         compared += 1
     assert compared > 250
