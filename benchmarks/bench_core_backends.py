@@ -1,14 +1,14 @@
 """Why vs_core has two backends (vs_core.backends): each algorithm on Python floats and on numpy
 arrays, at a controller node's batch of one, at the hand-over batch and at the engine's batch.
 
-Method: one thread; inputs from the scene (t1 start poses, 60 to 61 deg, noise 0.5 px, 4 points,
-true depths). For every two-backend algorithm (interaction_matrix, lstsq in the IBVS and KD
-shapes, the homography chain) and every law built on them, the backend is forced by setting
-``backends.FLOAT_BATCH`` (0: arrays, the batch size: floats) and the call is timed with
-time.perf_counter: at batch 1 and ``FLOAT_BATCH`` the median of ``--calls`` calls, best of
-``--rounds`` rounds; at batch 8192 the best of ``--rounds`` calls on arrays and one call on
-floats. Both backends' results are checked equal bit for bit. Figures in us per call; the
-default backend of each batch size is the one marked *. Run: `make bench` or
+Method: one thread; inputs from the scene (t1 start poses, 60 to 61 deg, noise 0.5 px, 4 points
+unless said otherwise, true depths). For every two-backend algorithm (interaction_matrix, lstsq
+in the IBVS and KD shapes, the homography chain) and every law built on them, the backend is
+forced by setting ``backends.FLOAT_BATCH`` (0: arrays; the batch size: floats) and the call is
+timed with time.perf_counter: at batch 1 and ``FLOAT_BATCH`` the median of ``--calls`` calls,
+best of ``--rounds`` rounds; at batch 8192 the best of ``--rounds`` calls on arrays and one call
+on floats. Both backends' results are checked equal bit for bit. Figures in us per call; * marks
+the backend each batch size runs on by default. Run: `make bench` or
 `python benchmarks/bench_core_backends.py [--quick]`.
 """
 
@@ -62,11 +62,13 @@ def calls(batch: int) -> dict:
     dec = hg.decompose_homography(H)
     m_star = hg.normalised_points(GOAL.features, focal)
     state = hg.HomographyState.initial((batch,))
+    f6, f6_star = np.concatenate([f, f[:, :2] + 5.0], 1), np.concatenate([GOAL.features, GOAL.features[:2] + 5.0])
     out = {
         "interaction_matrix": lambda: interaction_matrix(f, z, focal),
         "lstsq 8x6 (IBVS)": lambda: lstsq(L, e),
         "lstsq 8x3, 2 rhs (KD)": lambda: lstsq(L[..., 3:], np.stack([e, -e], -2)),
         "estimate_homography": lambda: hg.estimate_homography(f, GOAL.features, focal),
+        "estimate, 6 points (SVD)": lambda: hg.estimate_homography(f6, f6_star, focal),
         "decompose_homography": lambda: hg.decompose_homography(H),
         "select_solution": lambda: hg.select_solution(dec, m_star, state),
         "homography_step": lambda: hg.homography_step(f, GOAL.features, state, focal),
