@@ -45,7 +45,7 @@ controller node's batch of one, the engine's last running episodes)."""
 # trees
 
 
-def leaves(tree):
+def _leaves(tree):
     """The scalars of a tree, as a list in row-major order."""
     if not isinstance(tree, list):
         return [tree]
@@ -54,7 +54,7 @@ def leaves(tree):
         if not isinstance(t, list):
             out.append(t)
         elif isinstance(t[0], list):
-            out.extend(leaves(t))
+            out.extend(_leaves(t))
         else:
             out.extend(t)
     return out
@@ -138,7 +138,7 @@ class Arrays:
 
     def pack(self, tree, dtype=np.float64, batch=None):
         """Tree (core) of (B,) arrays or constants -> (batch..., *core) array."""
-        flat = leaves(tree)
+        flat = _leaves(tree)
         out = np.empty((self.size, len(flat)), dtype)  # written in place: one allocation
         for i, leaf in enumerate(flat):
             out[:, i] = leaf
@@ -176,11 +176,11 @@ class Arrays:
 
     def choose(self, k, options):
         """options[k] (a list of equally nested trees), elementwise over the batch ``k`` (B,)."""
-        picked = [x if isinstance(x, np.ndarray) else np.full(self.size, x) for x in leaves(options[0])]
+        picked = [x if isinstance(x, np.ndarray) else np.full(self.size, x) for x in _leaves(options[0])]
         for j in range(1, len(options)):
             here = k == j
             if here.any():  # options no episode picks cost nothing
-                picked = [np.where(here, x, y) for x, y in zip(leaves(options[j]), picked)]
+                picked = [np.where(here, x, y) for x, y in zip(_leaves(options[j]), picked)]
         return _unflatten(options[0], iter(picked))
 
 
