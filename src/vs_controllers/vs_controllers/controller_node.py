@@ -24,12 +24,12 @@ from vs_interfaces.msg import ControllerStatus, FeaturePoints
 
 from vs_graph import contract, wire
 from vs_graph.convert import Intrinsics, point_arrays
-from vs_graph.params import ParameterError, declare, load_spec
+from vs_graph.params import ParameterError, declare
 from vs_graph.runtime import run_node
 
+from vs_controllers.parameters import SPECS
 from vs_controllers.servo import WAITING_TEXT, ZERO, Decision, Servo
 
-SPECS = load_spec("vs_controllers", "parameters.yaml")
 NODE_NAMES = {"ibvs": "ibvs_node", "2.5d": "vs25d_node", "kd": "kd_node", "pcsh": "pcsh_node"}
 WATCHDOG_MAX_PERIOD_S = 0.1
 LATENCY_SAMPLES = 100_000
