@@ -94,7 +94,8 @@ class Graph:
         self.step = Stepper(context, *nodes, self.probe)
         self.step.until(self.start.service_is_ready, what="start_episode service")
         if controller:
-            self.step.until(lambda: self.controller._law is not None, what="controller ready")
+            self.step.until(lambda: self.controller.servo.readiness == ControllerStatus.WAITING_FOR_FEATURES,
+                            what="controller ready")
 
     def run(self, timeout=30.0, **fields):
         n = len(self.metrics.results)
