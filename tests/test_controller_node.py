@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo
 from vs_interfaces.msg import ControllerStatus, FeaturePoints
@@ -321,6 +322,22 @@ def test_plain_twist_output_and_output_frame(context):
         assert h.twists[-1].header.frame_id == "tool0_camera_optical"
     finally:
         h.close()
+
+
+def test_a_subscriber_joining_late_gets_no_old_command(harness):
+    """cmd_twist is never latched: a subscriber that matches after three twists (an arm driver restarted)
+    gets only the twists published after it joined: the publisher offers volatile durability."""
+    h = harness(method="pcsh")
+    for k in range(3):
+        h.send_core(GOOD_F, GOOD_Z, iteration=k, stamp=T0_NS + k)
+    (offered,) = h.io.get_publishers_info_by_topic("/" + contract.CMD_TWIST)
+    assert offered.qos_profile.durability == DurabilityPolicy.VOLATILE
+    late = []
+    sub = h.io.create_subscription(TwistStamped, contract.CMD_TWIST, late.append, contract.COMMANDS)
+    h.step.until(lambda: sub.get_publisher_count() == 1, what="the late subscription matched")
+    h.send_core(GOOD_F, GOOD_Z, iteration=3, stamp=T0_NS + 3)
+    h.step.until(lambda: late, what="the new twist")
+    assert [stamp_ns(t.header.stamp) for t in late] == [T0_NS + 3]  # old ones would have come first
 
 
 def test_success_halts_with_zero_twist_until_the_next_episode(harness):

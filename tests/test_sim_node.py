@@ -1,6 +1,7 @@
 """The simulator node in-process: lockstep reproduces the batch engine bit for bit (noise included),
-waits for the twist (and the metrics' progress), resends a measurement nobody answered, stops when
-told; the fixed-rate mode integrates the latest twist on the wall clock; latched goal and intrinsics.
+waits for the twist (and the metrics' progress), resends a measurement nobody answered (and the last
+judged one, so that a cmd_twist subscriber matched late gets the twist it missed), stops when told;
+the fixed-rate mode integrates the latest twist on the wall clock; latched goal and intrinsics.
 """
 from __future__ import annotations
 
@@ -12,17 +13,21 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo
 from std_srvs.srv import Trigger
-from vs_interfaces.msg import EpisodeInfo, EpisodeProgress, FeaturePoints
+from vs_interfaces.msg import ControllerStatus, EpisodeInfo, EpisodeProgress, FeaturePoints
 from vs_interfaces.srv import StartEpisode
 
+from bag_oracle import read_bag
 from ros_helpers import Stepper, private_context
+from vs_controllers.controller_node import ControllerNode
 from vs_core import control, engine, gains, tasks
 from vs_core.geometry import se3_exp
-from vs_core.halt import HaltCriteria
+from vs_core.halt import Halt, HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
 from vs_graph import contract
 from vs_graph.convert import fill_twist, point_arrays, pose_matrix, stamp_ns, to_stamp
+from vs_metrics.bag import bag_name
+from vs_metrics.metrics_node import MetricsNode
 from vs_sim.sim_node import SimNode
 
 pytestmark = pytest.mark.node
@@ -208,6 +213,73 @@ def test_with_metrics_lag_every_unjudged_measurement_is_resent(rig):
     assert r.got["features"][2].header.stamp == r.got["features"][0].header.stamp
     r.progress(7, 0)
     r.step.until(lambda: any(m.iteration == 2 for m in r.got["features"]), what="measurement 2")
+
+
+def test_a_resend_includes_the_last_judged_measurement(rig):
+    """The metrics node judged 0 but may have missed its twist (cmd_twist is volatile): when the verdict
+    of 1 does not come, measurement 0 is resent with 1, so that the controller answers it again."""
+    r = rig(lockstep=True, rate_hz=RATE, wait_for_metrics=True, resend_period_s=0.2)
+    assert r.start_episode(episode=8).accepted
+    r.wait_measurements(1)
+    stamp0 = stamp_ns(r.got["features"][0].header.stamp)
+    r.answer(np.full(6, 1e-3), stamp0)
+    r.progress(8, 0)
+    r.wait_measurements(2)
+    r.answer(np.full(6, 1e-3), stamp0 + DT_NS)  # no verdict of 1: the metrics node waits for the twist of 0
+    r.step.until(lambda: len(r.got["features"]) >= 4, what="a resend")
+    assert [m.iteration for m in r.got["features"][:4]] == [0, 1, 0, 1]
+    r.progress(8, 1)
+    r.step.until(lambda: any(m.iteration == 2 for m in r.got["features"]), what="measurement 2")
+
+
+def test_a_twist_subscription_matched_late_gets_the_twist_it_missed_from_a_resend(context, tmp_path):
+    """The start-up race that a latched cmd_twist used to cover, with the real nodes: the metrics node's
+    cmd_twist subscription matches the controller only after the twist of measurement 0 (here it listens
+    to a relay that subscribes once the controller has answered measurement 1). It judges 0 and waits
+    for that twist; the sim, which has it, publishes 1 and waits for the verdict of 1. Its resend of the
+    last judged measurement makes the controller answer 0 again from its cache: the episode ends with the
+    batch engine's result, and its bag has the twist of every measurement but the halting one."""
+    late_topic = "late/" + contract.CMD_TWIST
+    sim = SimNode(context=context, parameter_overrides=[
+        Parameter("lockstep", value=True), Parameter("rate_hz", value=RATE), Parameter("wait_for_metrics", value=True),
+        Parameter("resend_period_s", value=0.2)])
+    controller = ControllerNode("pcsh", "controller", context=context, parameter_overrides=[
+        Parameter("use_sim_time", value=True), Parameter("input_qos", value="reliable"),
+        Parameter("control_rate_hz", value=RATE), Parameter("max_linear_speed", value=np.inf),
+        Parameter("max_angular_speed", value=np.inf)])
+    metrics = MetricsNode(context=context, cli_args=["--ros-args", "-r", f"{contract.CMD_TWIST}:={late_topic}"],
+                          parameter_overrides=[Parameter("bag_dir", value=str(tmp_path)),
+                                               Parameter("status_topic", value="controller/status")])
+    probe = rclpy.create_node("probe", context=context)
+    seen, answered = [], []
+    probe.create_subscription(FeaturePoints, contract.FEATURES, seen.append, contract.STREAM)
+    probe.create_subscription(ControllerStatus, "controller/status", answered.append, contract.STATUS_QOS)
+    relay_pub = probe.create_publisher(TwistStamped, late_topic, contract.COMMANDS)
+    start = probe.create_client(StartEpisode, contract.START_EPISODE)
+    step = Stepper(context, sim, controller, metrics, probe)
+    try:
+        step.until(lambda: start.service_is_ready() and relay_pub.get_subscription_count() == 1
+                   and controller.servo.readiness == ControllerStatus.WAITING_FOR_FEATURES
+                   and probe.count_subscribers(contract.FEATURES) == 3, what="discovery")
+        future = start.call_async(StartEpisode.Request(episode=0, method="pcsh", task="t4", value=40.0, depth_mode="true",
+                                                       max_iterations=300))
+        step.until(future.done, what="start_episode")
+        step.until(lambda: any(m.iteration == 1 for m in answered), what="the twist of measurement 1")
+        probe.create_subscription(TwistStamped, contract.CMD_TWIST, relay_pub.publish, contract.COMMANDS)
+        step.until(lambda: metrics.results, what="the episode's result")
+    finally:
+        step.close()
+    iterations = [m.iteration for m in seen]
+    assert 0 in iterations[iterations.index(1):], "measurement 0 was not resent after 1"
+    law = control.make_law("pcsh", engine.scene_goal(SCENE), gains.load_gains("pcsh"))
+    ref = engine.run(law, tasks.start_pose("t4", np.array([40.0])), np.zeros(1, np.uint64), np.zeros(1), "true", SCENE,
+                     HaltCriteria())
+    (result,) = metrics.results
+    assert (result.iterations, result.halt_reason) == (int(ref.iterations[0]), Halt(int(ref.halt[0])).label)
+    bag = read_bag(tmp_path / bag_name("pcsh", "t4", 40.0, 0.0, "true", 0))
+    stamps = [stamp_ns(m.header.stamp) for _, m in bag["/features"]]
+    assert len(stamps) == result.iterations + 1
+    assert [stamp_ns(m.header.stamp) for _, m in bag["/" + late_topic]] == stamps[:-1]  # 0 and 1 came resent
 
 
 def test_lockstep_resends_a_measurement_nobody_answered(rig):

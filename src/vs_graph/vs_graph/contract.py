@@ -68,12 +68,11 @@ STATUS_QOS = QoSProfile(
 )
 """Controller status: a stream that a late joiner also sees the latest entries of (readiness)."""
 
-COMMANDS = STATUS_QOS
-"""Controller twists: reliable and transient local, keep last 10. The simulator (and moveit_servo)
-subscribe volatile and get only new twists; the metrics node subscribes transient local (parameter
-twist_durability), so a subscription matched late (a controller started just before an episode) still
-gets the twists published before the match: a volatile one stalled such an episode, waiting for a
-twist it never got."""
+COMMANDS = STREAM
+"""Controller twists: reliable, volatile, keep last STREAM_DEPTH (the lockstep loop's stream). Never
+latched: a subscriber that joins late (an arm driver restarted mid-episode) gets no old velocity
+command. A lockstep subscriber that missed the twist it waits for (matched after it was published)
+gets it again from the simulator's resend: controllers answer a resent measurement from their cache."""
 
 RESULTS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

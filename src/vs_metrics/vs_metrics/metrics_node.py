@@ -88,13 +88,12 @@ class MetricsNode(Node):
             "camera_info": self.create_subscription(CameraInfo, contract.CAMERA_INFO, self._on_camera_info,
                                                     contract.LATCHED),
         }
-        twist_qos = contract.COMMANDS if cfg["twist_durability"] == "transient_local" else contract.STREAM
         raw = {
             "features": (FeaturePoints, contract.FEATURES, lambda d: self._on_points("features", d), contract.STREAM),
             "features_true": (FeaturePoints, contract.FEATURES_TRUE, lambda d: self._on_points("features_true", d),
                               contract.STREAM),
             "pose": (PoseStamped, contract.CAMERA_POSE, lambda d: self._on_stamped("pose", d), contract.STREAM),
-            "twist": (TwistStamped, contract.CMD_TWIST, lambda d: self._on_stamped("twist", d), twist_qos),
+            "twist": (TwistStamped, contract.CMD_TWIST, lambda d: self._on_stamped("twist", d), contract.COMMANDS),
             "status": (ControllerStatus, cfg["status_topic"], lambda d: self._on_stamped("status", d), contract.STATUS_QOS),
             "clock": (Clock, contract.CLOCK, lambda d: self._on_stamped("clock", d), contract.STREAM),
         }
@@ -110,9 +109,8 @@ class MetricsNode(Node):
     # --- inputs -----------------------------------------------------------------------------------
 
     def _on_incompatible(self, kind: str, info) -> None:
-        hint = " (a volatile twist publisher: set twist_durability:=volatile)" if kind == "twist" else ""
         self.get_logger().error(f"{self._topic[kind]}: a publisher with incompatible QoS is not matched, last policy "
-                                f"{info.last_policy_kind.name}{hint}", throttle_duration_sec=5.0)
+                                f"{info.last_policy_kind.name}", throttle_duration_sec=5.0)
 
     def _on_episode(self, msg: EpisodeInfo) -> None:
         if msg.episode in self._finished or (self._record is not None and self._record.info.episode == msg.episode):

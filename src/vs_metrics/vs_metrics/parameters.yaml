@@ -17,12 +17,3 @@ status_topic:
   description: >-
     The controller's status topic (the graph engine names its controller node "controller"; for a
     controller started as pcsh_node use pcsh_node/status).
-twist_durability:
-  type: string
-  default: transient_local
-  description: >-
-    Durability of the cmd_twist subscription. transient_local (vs_controllers publish their twists
-    so): also gets the twists a controller published before this node matched it (a controller
-    started just before an episode); it does not match a volatile publisher, which is reported.
-    volatile: matches any publisher, but twists published before the match are missed.
-  validation: {one_of: [transient_local, volatile]}

@@ -104,7 +104,7 @@ class SimNode(Node):
         goal_pub = self.create_publisher(FeaturePoints, contract.GOAL_FEATURES, contract.LATCHED)
         info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.LATCHED)
         self._clock_pub = self.create_publisher(Clock, contract.CLOCK, contract.STREAM) if self.lockstep else None
-        self._twist_sub = self.create_subscription(TwistStamped, contract.CMD_TWIST, self._on_twist, contract.STREAM,
+        self._twist_sub = self.create_subscription(TwistStamped, contract.CMD_TWIST, self._on_twist, contract.COMMANDS,
                                                    raw=True)
         self.create_subscription(EpisodeProgress, contract.EPISODE_PROGRESS, self._on_progress, contract.STREAM, raw=True)
         self.create_service(StartEpisode, contract.START_EPISODE, self._on_start)
@@ -150,7 +150,7 @@ class SimNode(Node):
         self.episode = Episode(info=info, T=start_pose(request.task, np.array([value]), self.scene),
                                seeds=np.array([request.seed], dtype=np.uint64),
                                noise_px=np.array([float(request.noise_px)]), stamp0=stamp0,
-                               recent=collections.deque(maxlen=(self.metrics_lag or 0) + 1))
+                               recent=collections.deque(maxlen=(self.metrics_lag or 0) + 2))
         self._latest_twist = None
         self._episode_pub.publish(info)
         if self.lockstep:
@@ -272,9 +272,11 @@ class SimNode(Node):
         if ep is not None and ep.running and time.monotonic() - ep.published_at > self.cfg["resend_period_s"]:
             self.resends += 1
             missing = [what for what, here in (("twist", ep.twist is not None), ("progress", self._verdict_in(ep))) if not here]
-            # Every measurement after the last verdict (the metrics node may have missed any of them) and
-            # the current one; controllers answer a resent measurement again without stepping.
-            resend = [(k, messages) for k, messages in ep.recent if k > min(ep.verdict, ep.k - 1)]
+            # The current measurement, every one after the last verdict (the metrics node may have missed
+            # any of them) and the last judged one, whose twist the metrics node may have missed (cmd_twist
+            # is volatile: a subscription matched late); controllers answer a resent measurement again
+            # without stepping.
+            resend = [(k, messages) for k, messages in ep.recent if k >= min(ep.verdict, ep.k)]
             self.get_logger().warning(f"episode {ep.info.episode}: measurement(s) {', '.join(str(k) for k, _ in resend)} "
                                       f"resent, no {' and no '.join(missing)} after {self.cfg['resend_period_s']:g} s "
                                       f"(twist subscriptions matched: {self._twist_sub.get_publisher_count()})",
