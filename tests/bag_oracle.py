@@ -16,8 +16,8 @@ from rosbags.rosbag2 import Reader
 
 from vs_core.halt import Halt, HaltCriteria
 from vs_graph.convert import Intrinsics, pose_matrix, stamp_ns
+from vs_graph.typestore import project_typestore
 
-from vs_metrics.bag import project_typestore
 from vs_metrics.episode import EpisodeMetrics, episode_criteria
 
 RESULT_FIELDS = ("episode", "method", "task", "value", "noise_px", "depth_mode", "trial", "seed", "iterations",

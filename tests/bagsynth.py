@@ -5,8 +5,8 @@ variants are cheaper to make here than through the live graph. The layout follow
 docs/node-graph.md: per measurement k (stamp k / rate_hz) ``features``, ``features_true``,
 ``camera_pose``, the controller's ``status`` and ``cmd_twist`` (the law's twist times the rate),
 ``episode_progress``; ``episode``, ``goal_features`` and ``camera_info`` at the start; the
-``episode_result`` at the halt. Written with rosbags' Writer (rosbag2 version 9, MCAP storage);
-message definitions are the installed vs_interfaces ones (rosidl's ``.msg`` files).
+``episode_result`` at the halt. Written with rosbags' Writer (rosbag2 version 9, MCAP storage) and
+the definitions of vs_graph.typestore.
 """
 
 from __future__ import annotations
@@ -15,16 +15,16 @@ from pathlib import Path
 
 import numpy as np
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from vs_core.engine import METRICS, scene_goal
 from vs_core.halt import LAW_FAILURE_HALT, Halt, HaltCriteria, mean_point_error
 from vs_core.scene import Scene, camera_points
+from vs_graph.cdr import Program
 from vs_graph.convert import NS_PER_S, Intrinsics, period_ns, quaternion_from_matrix
+from vs_graph.typestore import project_typestore
 from vs_orchestrator import batch
 from vs_orchestrator.config import Episode
 
-PACKAGE = "vs_interfaces"
 ALL_TOPICS = ("episode", "goal_features", "camera_info", "features", "features_true", "camera_pose", "cmd_twist",
               "status", "episode_progress", "episode_result")
 CAMERA_TOPICS = ("goal_features", "camera_info", "features", "cmd_twist")
@@ -50,23 +50,6 @@ def criteria_fields(criteria: HaltCriteria) -> dict:
             "retreat_m": float(criteria.retreat_m), "fov_px": float(criteria.fov_px)}
 
 
-def interface_dir() -> Path:
-    """The installed vs_interfaces/msg directory (rosidl's .msg files)."""
-    from ament_index_python.packages import get_package_share_directory
-
-    return Path(get_package_share_directory(PACKAGE)) / "msg"
-
-
-def typestore():
-    """rosbags' Jazzy typestore with the project's messages registered from their .msg text."""
-    store = get_typestore(Stores.ROS2_JAZZY)
-    types = {}
-    for f in sorted(interface_dir().glob("*.msg")):
-        types.update(get_types_from_msg(f.read_text(), f"{PACKAGE}/msg/{f.stem}"))
-    store.register(types)
-    return store
-
-
 class SynthWriter:
     """Writes episodes into one bag at ``path`` (a rosbag2 directory that must not exist yet)."""
 
@@ -75,7 +58,7 @@ class SynthWriter:
                  compression: str = "none"):
         """``compression``: rosbag2's mode, "none", "storage" (zstd chunks inside the MCAP), "file"
         (the whole .mcap zstd-compressed) or "message" (each message zstd-compressed)."""
-        self.store = typestore()
+        self.store = project_typestore()
         self.T = self.store.types
         self.rate_hz = rate_hz
         self.dt_ns = period_ns(rate_hz)
@@ -211,12 +194,9 @@ def write_stream(path: Path | str, episodes: int, steps: int, rate_hz: float = 3
                  n_points: int = 4) -> int:
     """A bag of ``episodes`` episodes of ``steps`` measurements each, made fast (for size and speed
     tests): every message of a topic is a copy of one serialised template with its stamps, ids and
-    values written in at their byte offsets (``cdr.Program.layout``), values a smooth random walk.
+    values written in at their byte offsets (``vs_graph.cdr.Program.layout``), values a smooth random walk.
     The metrics of the recorded results are not those of the streams. Returns the message count."""
-    from vs_bag.read import jazzy_fielddefs
-    from vs_bag.cdr import Program
-
-    store = typestore()
+    store = project_typestore()
     T = store.types
     rng = np.random.default_rng(seed)
     dt = period_ns(rate_hz)
@@ -226,12 +206,10 @@ def write_stream(path: Path | str, episodes: int, steps: int, rate_hz: float = 3
             for t in ALL_TOPICS}
     synth = SynthWriter.__new__(SynthWriter)  # only for its message builders
     synth.T, synth.camera = T, Intrinsics(780.0, 780.0)
-    fielddefs = dict(jazzy_fielddefs())
-    fielddefs.update({name: store.fielddefs[name] for name in set(TYPES.values())})
 
     def template(topic: str, msg):
         raw = np.frombuffer(store.serialize_cdr(msg, TYPES[topic]), dtype=np.uint8)
-        layout = Program(TYPES[topic], fielddefs).layout(raw.tobytes())
+        layout = Program(TYPES[topic], store.fielddefs).layout(raw.tobytes())
         return raw, {leaf.path: leaf for leaf in layout.leaves}
 
     zeros = np.zeros(n_points)

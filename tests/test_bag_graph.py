@@ -23,8 +23,8 @@ from vs_core import control, engine, gains, tasks
 from vs_core.halt import HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
+from vs_graph.typestore import project_typestore
 from vs_orchestrator import graph
-from bagsynth import typestore
 from vs_orchestrator.config import Episode
 
 from bag_helpers import run_vs_bag
@@ -101,7 +101,7 @@ def test_export_has_every_measurement_with_the_recorded_values(recorded, tmp_pat
     assert proc.returncode == 0, proc.stderr
     df = pd.read_parquet(out)
     assert len(df) == sum(r["iterations"] + 1 for r in rows)
-    store = typestore()
+    store = project_typestore()
     for ep, row in zip(EPISODES, rows):
         path = bag_of(bags, ep)
         part = df[df.bag == str(path)]

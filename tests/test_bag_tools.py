@@ -19,9 +19,10 @@ from vs_core.scene import Scene
 from vs_bag import cli as bag_cli
 from vs_bag.read import ALL, BagReader, find_bags
 from vs_bag.steps import EpisodeStream
+from vs_graph.cdr import Program
 from vs_graph.convert import Intrinsics
-from bagsynth import CAMERA_TOPICS, SynthWriter, typestore, write_stream
-from vs_bag.cdr import Program
+from vs_graph.typestore import project_typestore
+from bagsynth import CAMERA_TOPICS, SynthWriter, write_stream
 from vs_orchestrator.config import Episode
 
 from bag_helpers import run_vs_bag
@@ -50,7 +51,7 @@ def synth(tmp_path_factory):
 
 
 def flatten(store, msgtype: str, msg, prefix: str = "") -> dict:
-    """A rosbags message as {field path: value}, the paths of cdr.Program's columns."""
+    """A rosbags message as {field path: value}, the paths of vs_graph.cdr.Program's columns."""
     from rosbags.interfaces import Nodetype
 
     out = {}
@@ -68,7 +69,7 @@ def flatten(store, msgtype: str, msg, prefix: str = "") -> dict:
 def test_columnar_decoding_equals_rosbags_for_every_message(synth):
     """Every field of every message decoded in columns equals rosbags' per-message deserialiser."""
     path, _ = synth
-    store = typestore()
+    store = project_typestore()
     expected: dict[str, list[dict]] = {}
     with Reader(path) as reader:
         for conn, _, raw in reader.messages():
@@ -96,7 +97,7 @@ def test_columnar_decoding_equals_rosbags_for_every_message(synth):
 def test_mixed_layouts_and_big_endian_fall_back_exactly():
     """Messages of one type with different string and sequence lengths in one batch, and big-endian
     CDR (per-message fallback), decode to the same values."""
-    store = typestore()
+    store = project_typestore()
     T = store.types
     FP = T["vs_interfaces/msg/FeaturePoints"]
     msgs = []
@@ -218,13 +219,13 @@ def test_bad_inputs_give_one_line_naming_the_file_and_exit_2(tmp_path):
     sqlite.write_bytes(b"SQLite format 3\x00" + bytes(100))
     empty_bag = tmp_path / "empty_bag"
     with Writer(empty_bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        w.add_connection("/features", "vs_interfaces/msg/FeaturePoints", typestore=typestore())
+        w.add_connection("/features", "vs_interfaces/msg/FeaturePoints", typestore=project_typestore())
     unknown = tmp_path / "unknown_type"
     with Writer(unknown, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conn = w.add_connection("/features", "acme_msgs/msg/Blob", msgdef="", rihs01="RIHS01_" + "0" * 64)
         w.write(conn, 1, b"\x00\x01\x00\x00\x01\x02\x03\x04")
     wrong_type = tmp_path / "wrong_type"
-    store = typestore()
+    store = project_typestore()
     with Writer(wrong_type, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conn = w.add_connection("/features", "std_msgs/msg/String", typestore=store)
         w.write(conn, 1, store.serialize_cdr(store.types["std_msgs/msg/String"](data="x"), "std_msgs/msg/String"))
@@ -316,7 +317,7 @@ def test_export_is_one_tidy_row_per_measurement(synth, tmp_path, capsys):
         assert list(first.iteration) == list(range(rows[0]["iterations"] + 1))
         assert (first.method == "pcsh").all() and (first.task == "t1").all() and (first.noise_px == 0.5).all()
     # values against rosbags' decoding of the same messages
-    store = typestore()
+    store = project_typestore()
     with Reader(path) as reader:
         conns = [c for c in reader.connections if c.topic in ("/features", "/cmd_twist", "/camera_pose")]
         msgs = {c.topic: [store.deserialize_cdr(raw, c.msgtype) for c, _, raw in reader.messages([c])] for c in conns}

@@ -177,7 +177,8 @@ def test_bag_round_trip(context, tmp_path, method, task, value, noise):
 def as_rclpy(rosbags_msg, msg_type):
     """A rosbags-decoded message as the rclpy message it encodes (rclpy messages compare field by field;
     CDR bytes do not compare: rclpy leaves its alignment padding uninitialised)."""
-    from vs_metrics.bag import project_typestore, ros_type_name
+    from vs_graph.typestore import project_typestore
+    from vs_metrics.bag import ros_type_name
 
     return deserialize_message(bytes(project_typestore().serialize_cdr(rosbags_msg, ros_type_name(msg_type))), msg_type)
 

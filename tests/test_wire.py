@@ -10,7 +10,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from vs_interfaces.msg import ControllerStatus, EpisodeProgress, FeaturePoints
 
-from vs_graph import wire
+from vs_graph import cdr, wire
 from vs_graph.convert import stamp_ns, to_stamp
 
 pytestmark = pytest.mark.node
@@ -100,5 +100,5 @@ def test_episode_progress(halt):
 
 
 def test_not_cdr_is_refused():
-    with pytest.raises(wire.WireError):
+    with pytest.raises(cdr.Unsupported):
         wire.decode_features(b"\x00\x00\x00\x00" + bytes(40))

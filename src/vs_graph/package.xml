@@ -8,12 +8,15 @@
   <license>Apache-2.0</license>
 
   <depend>vs_interfaces</depend>
+  <exec_depend>vs_core</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-rosbags</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -3,8 +3,9 @@
 A bag is read record by record, one chunk at a time, so memory does not grow with the bag. Message
 definitions come from the bag's own schema records (a bag from a camera pipeline with other types,
 or older versions of the project's types, still reads); a type without a definition in the bag falls
-back to the ROS 2 Jazzy definitions. Messages of the topics a caller asks for are decoded chunk by
-chunk into columns (``cdr.Program``): each chunk gives one ``Batch`` per topic.
+back to the ROS 2 Jazzy and the installed vs_interfaces definitions (vs_graph.typestore). Messages of
+the topics a caller asks for are decoded chunk by chunk into columns (``vs_graph.cdr.Program``): each
+chunk gives one ``Batch`` per topic.
 
 A file cut short (a recorder killed with SIGKILL leaves no summary, no footer and no metadata.yaml)
 is read up to its last intact record: every complete chunk is used, and ``FileStatus.problem`` says
@@ -35,9 +36,11 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Schema
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
-from vs_bag.cdr import DecodeError, Program, Unsupported
+from vs_graph.cdr import DecodeError, Program, Unsupported
+from vs_graph.typestore import project_typestore
 
 MAGIC = b"\x89MCAP0\r\n"
+NO_DEFINITION = "no definition in the bag, and neither a ROS 2 Jazzy nor a vs_interfaces type"
 METADATA = "metadata.yaml"
 IDL_SEPARATOR = "=" * 80 + "\n"
 _HEAD = struct.Struct("<BQ")  # record opcode, payload length
@@ -213,7 +216,7 @@ class FileStatus:
 @dataclass
 class Batch:
     """Messages of one topic from one chunk, in log-time order: ``log_ns`` (n,) int64 and the
-    decoded ``columns`` (field path -> array with leading axis n, see ``cdr``)."""
+    decoded ``columns`` (field path -> array with leading axis n, see ``vs_graph.cdr``)."""
 
     topic: str
     msgtype: str
@@ -515,9 +518,8 @@ class _FileReader:
         schema = self.schemas.get(rec.schema_id)
         msgtype = schema.name if schema is not None else _type_from_metadata(self.r.bag, rec.topic) or "?"
         msgtype = _normalise_type(msgtype)
-        if not (schema is not None and schema.data) and msgtype not in jazzy_fielddefs():
-            raise BagError(self.path, f"topic {rec.topic}: unknown message type {msgtype} (no definition in the "
-                                      "bag and not a ROS 2 Jazzy type)")
+        if not (schema is not None and schema.data) and msgtype not in project_typestore().fielddefs:
+            raise BagError(self.path, f"topic {rec.topic}: unknown message type {msgtype} ({NO_DEFINITION})")
         ch = _Channel(rec.id, rec.topic, msgtype, rec.message_encoding, schema)
         ch.stats = self.r.channel_topic(rec.topic, msgtype)
         ch.fields = self.r.select(rec.topic, msgtype)
@@ -548,15 +550,6 @@ def _normalise_type(name: str) -> str:
 # --- message definitions ------------------------------------------------------------------------
 
 _PROGRAMS: dict[tuple, Program] = {}
-_JAZZY = None
-
-
-def jazzy_fielddefs() -> dict:
-    """Field definitions of the ROS 2 Jazzy standard types (rosbags' typestore), loaded once."""
-    global _JAZZY
-    if _JAZZY is None:
-        _JAZZY = get_typestore(Stores.ROS2_JAZZY)
-    return _JAZZY.fielddefs
 
 
 def program_for(msgtype: str, schema: Schema | None, path: Path, topic: str) -> Program:
@@ -586,11 +579,10 @@ def program_for(msgtype: str, schema: Schema | None, path: Path, topic: str) -> 
             raise
         except Exception as exc:  # rosbags' parsers raise their own error types
             raise BagError(path, f"topic {topic}: the bag's definition of {msgtype} does not parse: {exc}") from None
-    fielddefs = dict(jazzy_fielddefs())
+    fielddefs = dict(project_typestore().fielddefs)
     fielddefs.update(types)
     if msgtype not in fielddefs:
-        raise BagError(path, f"topic {topic}: unknown message type {msgtype} (no definition in the bag and "
-                             "not a ROS 2 Jazzy type)")
+        raise BagError(path, f"topic {topic}: unknown message type {msgtype} ({NO_DEFINITION})")
     deserialize = _fallback_deserializer(msgtype, types)
     try:
         program = Program(msgtype, fielddefs, deserialize)
@@ -601,15 +593,20 @@ def program_for(msgtype: str, schema: Schema | None, path: Path, topic: str) -> 
 
 
 def _fallback_deserializer(msgtype: str, types: dict):
-    """bytes -> message of rosbags' per-message deserialiser; its typestore is built on first use."""
+    """bytes -> message of rosbags' per-message deserialiser, with the bag's own definitions ``types``
+    (which may be other versions of the project's: a Jazzy typestore of their own, built on first use)
+    or else the project's."""
     state: dict = {}
 
     def deserialize(raw: bytes):
         store = state.get("store")
         if store is None:
-            store = state["store"] = get_typestore(Stores.ROS2_JAZZY)
             if types:
+                store = get_typestore(Stores.ROS2_JAZZY)
                 store.register(types)
+            else:
+                store = project_typestore()
+            state["store"] = store
         return store.deserialize_cdr(raw, msgtype)
 
     return deserialize

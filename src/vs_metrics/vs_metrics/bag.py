@@ -1,9 +1,8 @@
 """Episode bags in rosbag2 layout (a directory with metadata.yaml and one .mcap file).
 
-Written with rosbags (bag version 9, MCAP storage) and the ROS 2 Jazzy typestore plus the project's
-types registered from their installed .msg text, so the type hashes are rosidl's and every reader
-(rosbags, mcap + mcap-ros2-support, rosbag2) decodes them from the bag alone. The payloads are the
-CDR bytes rclpy serialises. A bag is closed when its episode halts: metadata.yaml and the MCAP
+Written with rosbags (bag version 9, MCAP storage) and the definitions of vs_graph.typestore, so
+every reader (rosbags, mcap + mcap-ros2-support, rosbag2) decodes them from the bag alone. The
+payloads are the CDR bytes rclpy serialises. A bag is closed when its episode halts: metadata.yaml and the MCAP
 footer are written then, so a finished episode's bag survives a later kill of the node.
 """
 
@@ -14,25 +13,8 @@ import shutil
 from pathlib import Path
 
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-INTERFACE_PACKAGE = "vs_interfaces"
-_typestore = None
-
-
-def project_typestore():
-    """The Jazzy typestore with every message of vs_interfaces registered (built once)."""
-    global _typestore
-    if _typestore is None:
-        from ament_index_python.packages import get_package_share_directory
-
-        store = get_typestore(Stores.ROS2_JAZZY)
-        types = {}
-        for path in sorted((Path(get_package_share_directory(INTERFACE_PACKAGE)) / "msg").glob("*.msg")):
-            types.update(get_types_from_msg(path.read_text(), f"{INTERFACE_PACKAGE}/msg/{path.stem}"))
-        store.register(types)
-        _typestore = store
-    return _typestore
+from vs_graph.typestore import project_typestore
 
 
 def ros_type_name(msg_or_type) -> str:

@@ -1,23 +1,25 @@
-"""Columnar decoding of CDR-serialised ROS 2 messages: many messages of one type into numpy columns.
+"""CDR, the one codec of the workbench: the rules, the errors, a writer and a reader of single messages
+(the nodes' hot path, vs_graph.wire) and a columnar decoder of many messages (the bag reader, ``Program``).
 
-Decoding small messages one at a time in Python (rosbags' ``deserialize_cdr``, mcap_ros2) costs
-microseconds per message, a few MB/s on the workbench's streams. Messages of one topic nearly always
-share one byte layout (same string lengths, same sequence lengths: every FeaturePoints of an episode
-has 4 points and the same frame_id), so the layout is worked out once, on one message, and every
-message with that layout is decoded at once by numpy views at fixed byte offsets.
+CDR as rmw_fastrtps writes it (XCDR1, little endian): a 4-byte encapsulation header 00 01 00 00, then
+the fields in order, each primitive aligned to its own size (at most 8) relative to the end of the
+header; a string is a uint32 length including the terminating NUL, then the bytes; a sequence a
+uint32 count, then the elements (no padding when there are none); a fixed array the elements only;
+an empty message one uint8. Anything else (another byte order, XCDR2, wide strings) is ``Unsupported``;
+bytes that do not fit their type (cut short, a length prefix beyond the end, not CDR) are a
+``DecodeError``.
 
-A *layout* is the list of leaf fields with their byte offsets in the message, plus the value of every
-length prefix (of strings and sequences) it met on the way. Two messages of the same byte length whose
-length prefixes all hold the same values have the same layout, because every offset after a prefix
-depends only on the prefixes before it. Messages that do not share the first message's layout get
-their own, so the result is exact for any mix; an unusual type (wide strings, big-endian data) falls
-back to rosbags' per-message deserialiser.
-
-CDR rules used (XCDR1, as rmw_fastrtps writes): a 4-byte encapsulation header (0x00 0x01 = little
-endian), then the fields in order, each primitive aligned to its own size (at most 8) relative to the
-end of the header; strings as a uint32 length including the terminating NUL, then the bytes;
-sequences as a uint32 count, then the elements (no padding when there are none); fixed arrays as the
-elements only.
+Columnar decoding. Decoding small messages one at a time in Python (rosbags' ``deserialize_cdr``,
+mcap_ros2) costs microseconds per message, a few MB/s on the workbench's streams. Messages of one
+topic nearly always share one byte layout (same string lengths, same sequence lengths: every
+FeaturePoints of an episode has 4 points and the same frame_id), so ``Program`` works the layout out
+once, on one message, and decodes every message with that layout at once by numpy views at fixed byte
+offsets. A *layout* is the list of leaf fields with their byte offsets in the message, plus the value
+of every length prefix (of strings and sequences) it met on the way. Two messages of the same byte
+length whose length prefixes all hold the same values have the same layout, because every offset after
+a prefix depends only on the prefixes before it. Messages that do not share the first message's layout
+get their own, so the result is exact for any mix; an unsupported encoding falls back to a per-message
+deserialiser (rosbags').
 
 Columns are named by field path (``header.stamp.sec``, ``pose.position.x``; elements of arrays of
 messages as ``name[i].field``). A scalar field gives an array (n,), an array or sequence field an
@@ -27,14 +29,20 @@ Strings give object arrays of ``str``.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Collection
 from dataclasses import dataclass
 
 import numpy as np
 from rosbags.interfaces import Nodetype
 
-LITTLE_ENDIAN_HEADERS = (b"\x00\x01",)
-"""Representation identifiers of little-endian plain CDR (XCDR1), the only ones the fast path reads."""
+from vs_graph.convert import NS_PER_S
+
+ENCAPSULATION = b"\x00\x01\x00\x00"
+"""The encapsulation header of every message written here: little-endian plain CDR (XCDR1), no options."""
+LITTLE_ENDIAN = ENCAPSULATION[:2]
+"""The representation identifier of little-endian plain CDR, the only one read here."""
+HEADER_SIZE = len(ENCAPSULATION)
 
 PRIMITIVES = {
     "bool": np.dtype("?"),
@@ -53,16 +61,151 @@ PRIMITIVES = {
 }
 """ROS 2 primitive types and their little-endian numpy dtypes (char is uint8 in ROS 2)."""
 
-_U32 = np.dtype("<u4")
-
-
-class Unsupported(Exception):
-    """A type or an encoding the columnar path does not read (the per-message fallback does)."""
+_U32 = struct.Struct("<I")
+_TIME = struct.Struct("<iI")
+_U32_DTYPE = PRIMITIVES["uint32"]
+_F64_DTYPE = PRIMITIVES["float64"]
 
 
 class DecodeError(ValueError):
-    """A message whose bytes do not fit its type (too short, bad length prefix)."""
+    """Bytes that do not fit their type: too short, a length prefix beyond the end, not CDR."""
 
+
+class Unsupported(DecodeError):
+    """A type or an encoding this codec does not read (another byte order, XCDR2, wide strings, a type
+    without definition); ``Program`` falls back to its per-message deserialiser for such bytes."""
+
+
+def align(pos: int, size: int) -> int:
+    """Byte offset ``pos`` of a message (its body starting at HEADER_SIZE) aligned up to ``size``."""
+    return pos + (HEADER_SIZE - pos) % size
+
+
+def check_header(buf: bytes | memoryview) -> None:
+    """DecodeError unless ``buf`` starts with the header of little-endian plain CDR (Unsupported for
+    another representation)."""
+    if len(buf) < HEADER_SIZE:
+        raise DecodeError(f"{len(buf)} bytes, shorter than the CDR encapsulation header")
+    if buf[0:2] != LITTLE_ENDIAN:
+        raise Unsupported(f"CDR representation {bytes(buf[0:2]).hex()} (only little-endian XCDR1, 0001)")
+
+
+# --- one message ----------------------------------------------------------------------------------
+
+class Writer:
+    """Serialises one message field by field, in the order of its definition; ``bytes()`` at the end."""
+
+    __slots__ = ("buf",)
+
+    def __init__(self):
+        self.buf = bytearray(ENCAPSULATION)
+
+    def align(self, n: int) -> None:
+        pad = (HEADER_SIZE - len(self.buf)) % n
+        if pad:
+            self.buf += b"\x00" * pad
+
+    def pack(self, st: struct.Struct, *values, align: int = 4) -> None:
+        """The values of ``st`` after aligning to ``align`` bytes (the size of its first primitive; ``st``
+        lays out the rest, so its fields must need no padding between them)."""
+        self.align(align)
+        self.buf += st.pack(*values)
+
+    def header(self, stamp_ns: int, frame_id: str) -> None:
+        """A std_msgs/Header (builtin_interfaces/Time, then the frame id): the first field of most messages."""
+        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+        self.align(4)
+        self.buf += _TIME.pack(sec, nanosec)
+        self.string(frame_id)
+
+    def u8(self, value: int) -> None:
+        self.buf.append(value & 0xFF)
+
+    def string(self, text: str) -> None:
+        data = text.encode()
+        self.align(4)
+        self.buf += _U32.pack(len(data) + 1) + data + b"\x00"
+
+    def f64seq(self, values) -> None:
+        """A sequence<float64> of ``values`` (any shape, flattened)."""
+        values = np.ascontiguousarray(values, dtype=_F64_DTYPE).ravel()
+        self.align(4)
+        self.buf += _U32.pack(values.size)
+        if values.size:
+            self.align(8)
+            self.buf += values.tobytes()
+
+    def bytes(self) -> bytes:
+        return bytes(self.buf)
+
+
+class Reader:
+    """Deserialises one message field by field, in the order of its definition; DecodeError when the
+    bytes end before the fields do."""
+
+    __slots__ = ("data", "pos")
+
+    def __init__(self, data: bytes):
+        if len(data) < HEADER_SIZE or data[0] != 0 or data[1] != 1:  # not LITTLE_ENDIAN (cheaper than a slice)
+            check_header(data)
+        self.data = data
+        self.pos = HEADER_SIZE
+
+    def align(self, n: int) -> None:
+        self.pos += (HEADER_SIZE - self.pos) % n
+
+    def unpack(self, st: struct.Struct, align: int = 4) -> tuple:
+        self.align(align)
+        try:
+            values = st.unpack_from(self.data, self.pos)
+        except struct.error:
+            raise self._short(st.size) from None
+        self.pos += st.size
+        return values
+
+    def header(self) -> tuple[int, str]:
+        """A std_msgs/Header as (stamp [ns], frame id)."""
+        sec, nanosec = self.unpack(_TIME)
+        return sec * NS_PER_S + nanosec, self.string()
+
+    def u8(self) -> int:
+        if self.pos >= len(self.data):
+            raise self._short(1)
+        value = self.data[self.pos]
+        self.pos += 1
+        return value
+
+    def string(self) -> str:
+        (n,) = self.unpack(_U32)
+        if n < 1:
+            raise DecodeError(f"string length prefix 0 at byte {self.pos - 4} (it counts the terminating NUL)")
+        if self.pos + n > len(self.data):
+            raise self._short(n)
+        try:
+            text = self.data[self.pos:self.pos + n - 1].decode()
+        except UnicodeDecodeError as exc:
+            raise DecodeError(f"string at byte {self.pos} is not UTF-8: {exc.reason}") from None
+        self.pos += n
+        return text
+
+    def f64seq(self) -> np.ndarray:
+        """A sequence<float64> as a float array (n,)."""
+        (n,) = self.unpack(_U32)
+        if not n:
+            return np.zeros(0)
+        self.align(8)
+        if self.pos + 8 * n > len(self.data):
+            raise self._short(8 * n)
+        out = np.frombuffer(self.data, dtype=_F64_DTYPE, count=n, offset=self.pos).astype(float)
+        self.pos += 8 * n
+        return out
+
+    def _short(self, n: int) -> DecodeError:
+        return DecodeError(f"message of {len(self.data)} bytes ends inside its fields ({n} bytes wanted at byte "
+                           f"{self.pos})")
+
+
+# --- many messages of one type: columns -----------------------------------------------------------
 
 @dataclass(frozen=True)
 class Leaf:
@@ -86,7 +229,7 @@ class Layout:
 
 
 class Program:
-    """The decoder of one message type, from its field definitions (a rosbags ``Typesdict``).
+    """The columnar decoder of one message type, from its field definitions (a rosbags ``Typesdict``).
 
     ``fielddefs`` maps every type name the message needs (nested ones included) to
     ``(constants, fields)`` as rosbags' ``get_types_from_msg`` returns them; ``deserialize`` is the
@@ -117,13 +260,13 @@ class Program:
 
     def layout(self, buf: bytes | memoryview) -> Layout:
         """The layout of one serialised message (with its 4-byte encapsulation header)."""
-        if len(buf) < 4:
-            raise DecodeError(f"{self.msgtype}: {len(buf)} bytes, shorter than the CDR header")
-        if bytes(buf[0:2]) not in LITTLE_ENDIAN_HEADERS:
-            raise Unsupported(f"CDR representation {bytes(buf[0:2]).hex()} (only little-endian XCDR1)")
+        try:
+            check_header(buf)
+        except DecodeError as exc:
+            raise type(exc)(f"{self.msgtype}: {exc}") from None
         leaves: list[Leaf] = []
         prefixes: list[tuple[int, int]] = []
-        end = self._walk(self.msgtype, memoryview(buf), 4, "", leaves, prefixes)
+        end = self._walk(self.msgtype, memoryview(buf), HEADER_SIZE, "", leaves, prefixes)
         if end > len(buf):
             raise DecodeError(f"{self.msgtype}: message of {len(buf)} bytes ends inside its fields")
         return Layout(tuple(leaves), tuple(prefixes), end)
@@ -141,7 +284,7 @@ class Program:
             elif kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
                 (sub_kind, sub_arg), count = arg
                 if kind == Nodetype.SEQUENCE:
-                    pos = _align(pos, 4)
+                    pos = align(pos, 4)
                     count = _u32(buf, pos)
                     prefixes.append((pos, count))
                     pos += 4
@@ -162,7 +305,7 @@ class Program:
     @staticmethod
     def _base(typ: str, buf: memoryview, pos: int, path: str, leaves: list, prefixes: list, kind: str, count: int) -> int:
         if typ == "string":
-            pos = _align(pos, 4)
+            pos = align(pos, 4)
             n = _u32(buf, pos)
             if n < 1:
                 raise DecodeError(f"{path}: string length prefix 0 (it counts the terminating NUL)")
@@ -172,10 +315,10 @@ class Program:
         dtype = PRIMITIVES.get(typ)
         if dtype is None:
             raise Unsupported(f"{path}: type {typ}")
-        if count == 0:  # an empty sequence: no padding after its count (Fast CDR, rosbags)
+        if count == 0:  # an empty sequence: no padding after its count
             leaves.append(Leaf(path, pos, dtype, 0, kind))
             return pos
-        pos = _align(pos, dtype.itemsize)
+        pos = align(pos, dtype.itemsize)
         leaves.append(Leaf(path, pos, dtype, count, kind))
         return pos + dtype.itemsize * count
 
@@ -217,7 +360,7 @@ class Program:
             block = _rows_view(raw, starts[rows], size)
             same = np.all(block[:, 0:2] == block[0, 0:2], axis=1)
             for offset, value in layout.prefixes:
-                same &= block[:, offset:offset + 4].view(_U32)[:, 0] == value
+                same &= block[:, offset:offset + 4].view(_U32_DTYPE)[:, 0] == value
             if not same.all():
                 block = block[same]
             parts.append((rows[same], _columns(block, layout, keep)))
@@ -270,12 +413,6 @@ def _named_types(kind, arg) -> list[str]:
         (sub_kind, sub_arg), _ = arg
         return [sub_arg] if sub_kind == Nodetype.NAME else []
     return []
-
-
-def _align(pos: int, size: int) -> int:
-    """Offset ``pos`` (counted from the buffer start, the body starting at 4) aligned to ``size``."""
-    body = pos - 4
-    return pos + (-body % size)
 
 
 def _u32(buf: memoryview, pos: int) -> int:
