@@ -15,10 +15,10 @@ import numpy as np
 from rosbags.rosbag2 import Reader
 
 from vs_core.halt import Halt, HaltCriteria
-from vs_graph.convert import Intrinsics, pose_matrix, stamp_ns
+from vs_graph.convert import Intrinsics, halt_criteria, pose_matrix, stamp_ns
 from vs_graph.typestore import project_typestore
 
-from vs_metrics.episode import EpisodeMetrics, episode_criteria
+from vs_metrics.episode import EpisodeMetrics
 
 RESULT_FIELDS = ("episode", "method", "task", "value", "noise_px", "depth_mode", "trial", "seed", "iterations",
                  "final_error_px", "final_error_true_px", "max_feature_excursion_px", "max_camera_excursion_m",
@@ -60,7 +60,7 @@ def recompute(messages: dict, criteria: HaltCriteria | None = None) -> dict:
     goal = _one(messages, "goal_features")[0][1]
     camera = Intrinsics.from_msg(_one(messages, "camera_info")[0][1])
     if criteria is None:
-        criteria = episode_criteria(info)
+        criteria = halt_criteria(info)
     metrics = EpisodeMetrics(criteria, camera.to_core(goal.u, goal.v))
     meas = {m.iteration: m for _, m in _one(messages, "features")}
     true = {m.iteration: m for _, m in _one(messages, "features_true")}

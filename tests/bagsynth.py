@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+from vs_interfaces.msg import ControllerStatus
 
+from vs_core.control import LawStatus
 from vs_core.engine import METRICS, scene_goal
 from vs_core.halt import LAW_FAILURE_HALT, Halt, HaltCriteria, mean_point_error
 from vs_core.scene import Scene, camera_points
@@ -157,12 +159,12 @@ class SynthWriter:
             err = float(mean_point_error(tr.features_measured[k, j], goal.features))
             twist = tr.twists[k, j] * self.rate_hz
             last = k == K
-            code, law_status = 0, 0
+            code, law_status = ControllerStatus.OK, LawStatus.OK
             if not np.all(np.isfinite(twist)):
                 twist = np.zeros(6)
-                code = 1 if halt == Halt.SUCCESS else 0
+                code = ControllerStatus.HALTED_SUCCESS if halt == Halt.SUCCESS else ControllerStatus.OK
             if last and law_failed:
-                code, law_status = 30, int({h: s for s, h in LAW_FAILURE_HALT.items()}[halt])
+                code, law_status = ControllerStatus.LAW_FAILURE, int({h: s for s, h in LAW_FAILURE_HALT.items()}[halt])
             status = T[TYPES["status"]](header=self._header(stamp, "camera_optical_frame"), code=code,
                                         law_status=law_status, method=ep.method, episode=e, iteration=k,
                                         error_px=err, message="")
@@ -219,8 +221,9 @@ def write_stream(path: Path | str, episodes: int, steps: int, rate_hz: float = 3
             header=synth._header(0, "goal"), pose=T["geometry_msgs/msg/Pose"](
                 position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
                 orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))),
-        "status": template("status", T[TYPES["status"]](header=synth._header(0, "camera_optical_frame"), code=0,
-                                                         law_status=0, method="pcsh", episode=0, iteration=0,
+        "status": template("status", T[TYPES["status"]](header=synth._header(0, "camera_optical_frame"),
+                                                         code=ControllerStatus.OK, law_status=LawStatus.OK,
+                                                         method="pcsh", episode=0, iteration=0,
                                                          error_px=0.0, message="")),
         "cmd_twist": template("cmd_twist", T[TYPES["cmd_twist"]](
             header=synth._header(0, "camera_optical_frame"), twist=T["geometry_msgs/msg/Twist"](

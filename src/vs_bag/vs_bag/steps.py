@@ -23,6 +23,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
+from vs_interfaces.msg import ControllerStatus
 
 from vs_graph import contract
 from vs_graph.convert import Intrinsics
@@ -58,9 +59,10 @@ ROLES = {
 JOINED = ("features_true", "pose", "twist", "status", "progress")
 """Streams joined to the features, one row per measurement."""
 
-STATUS_ANSWERS = (0, 1, 20, 21, 30)
-"""ControllerStatus codes that answer a feature message (OK, HALTED_SUCCESS, STALE_INPUT,
-MALFORMED_INPUT, LAW_FAILURE); the waiting codes may too, but carry no twist worth comparing."""
+STATUS_ANSWERS = (ControllerStatus.OK, ControllerStatus.HALTED_SUCCESS, ControllerStatus.STALE_INPUT,
+                  ControllerStatus.MALFORMED_INPUT, ControllerStatus.LAW_FAILURE)
+"""ControllerStatus codes that answer a feature message; the waiting codes may too, but carry no
+twist worth comparing."""
 
 
 def role_of(topic: str, msgtype: str) -> str | None:

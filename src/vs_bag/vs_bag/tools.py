@@ -10,7 +10,6 @@ measurement; a law failure reported by the controller's status halts the episode
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -20,7 +19,7 @@ import numpy as np
 
 from vs_core.engine import METRICS
 from vs_core.halt import Halt, HaltCriteria
-from vs_graph.convert import matrix_from_quaternion
+from vs_graph.convert import halt_criteria, matrix_from_quaternion
 from vs_bag.read import Bag, BagError
 from vs_bag.steps import EpisodeContext, EpisodeEnd, EpisodeStream, Steps
 
@@ -144,21 +143,6 @@ class Recomputed:
         return not self.differences and not self.problems
 
 
-CRITERIA_FIELDS = tuple(f.name for f in dataclasses.fields(HaltCriteria))
-
-
-def episode_criteria(info: dict | None, overrides: dict | None = None) -> HaltCriteria:
-    """The halt criteria of an episode: those its EpisodeInfo carries (older bags carry only
-    max_iterations; the rest then defaults), replaced by ``overrides``."""
-    fields = {}
-    for name in CRITERIA_FIELDS:
-        value = (info or {}).get(name)
-        if value is not None:
-            fields[name] = value
-    fields.update(overrides or {})
-    return HaltCriteria(**fields)
-
-
 class _Recompute:
     """Feeds the measurements of one episode to the metrics node's own ``EpisodeMetrics`` (vs_core's
     Tracker and observe on a batch of one), in order, as the node fed them live."""
@@ -168,8 +152,8 @@ class _Recompute:
 
         self.ctx = ctx
         self.problems: list[str] = []
-        if not isinstance(criteria, HaltCriteria):
-            criteria = episode_criteria(ctx.info, criteria)
+        if not isinstance(criteria, HaltCriteria):  # the recorded ones (EpisodeInfo), with fields replaced
+            criteria = halt_criteria({**(ctx.info or {}), **(criteria or {})})
         self.criteria = criteria
         self.metrics = None
         self.halt = Halt.RUNNING
@@ -269,8 +253,8 @@ class _Recompute:
 def recompute(bag: Bag, criteria: HaltCriteria | dict | None = None) -> tuple[list[Recomputed], list[str]]:
     """The recomputed metrics of every episode of ``bag`` and the bag's problems.
 
-    ``criteria``: the halt criteria (None: each episode's recorded ones, ``episode_criteria``; a dict:
-    those fields replaced)."""
+    ``criteria``: the halt criteria (None: each episode's recorded ones, ``vs_graph.convert.halt_criteria``
+    of its EpisodeInfo; a dict: those with its fields replaced)."""
     stream = EpisodeStream(bag)
     work: dict[int, _Recompute] = {}
     out = []

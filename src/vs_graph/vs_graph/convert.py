@@ -8,12 +8,15 @@ square pixels of focal length lambda = fx. FeaturePoints carry the camera's own 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Twist
 from sensor_msgs.msg import CameraInfo
+
+from vs_core.halt import HaltCriteria
 
 NS_PER_S = 1_000_000_000
 
@@ -185,3 +188,32 @@ def fill_twist(twist: Twist, xi: np.ndarray) -> Twist:
     twist.linear.x, twist.linear.y, twist.linear.z = xi[:3]
     twist.angular.x, twist.angular.y, twist.angular.z = xi[3:]
     return twist
+
+
+# --- halt criteria --------------------------------------------------------------------------------
+
+HALT_THRESHOLDS = ("success_px", "steady_iterations", "steady_px", "retreat_m", "fov_px")
+"""The halt criteria of StartEpisode and EpisodeInfo for which 0 selects the default."""
+
+
+def halt_criteria(msg) -> HaltCriteria:
+    """The HaltCriteria (docs/spec.md "Halt criteria") of a StartEpisode request or an EpisodeInfo.
+
+    ``msg``: the message, or a mapping of its fields (an EpisodeInfo read from a bag; a field it
+    lacks, as in a bag older than the field, takes the default). A threshold of 0 selects the default
+    (StartEpisode.srv); ValueError naming the field when a threshold is negative or not finite, or
+    max_iterations is not a positive integer."""
+    get = msg.get if isinstance(msg, Mapping) else lambda name: getattr(msg, name, None)
+    default = HaltCriteria()
+    values = {}
+    if get("max_iterations") is not None:
+        values["max_iterations"] = get("max_iterations")
+    for name in HALT_THRESHOLDS:
+        value = get(name)
+        if value is None:
+            continue
+        if not math.isfinite(value) or value < 0:
+            raise ValueError(f"{name} must be finite and >= 0 (0: default {getattr(default, name)!r}), got {value!r}")
+        if value > 0:
+            values[name] = value
+    return HaltCriteria(**values)

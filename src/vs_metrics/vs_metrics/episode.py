@@ -1,6 +1,6 @@
-"""The halt criteria and metrics of one episode, fed one measurement at a time (no ROS here).
+"""The halt criteria and metrics of one episode, fed one measurement at a time (no rclpy here).
 
-A thin wrapper of vs_core.halt (``Tracker``, ``observe``, ``LAW_FAILURE_HALT``) on a batch of one,
+A thin wrapper of vs_core.halt (``Tracker``, ``observe``, ``law_failure_halt``) on a batch of one,
 called exactly as vs_core.engine.run calls it, so the metrics node, a bag replay and the batch
 engine apply the same criteria with the same code. Arrays: features (N, 2) [px] in core
 coordinates, depths (N,) [m], camera pose T_wc (4, 4) in the goal frame.
@@ -9,32 +9,10 @@ coordinates, depths (N,) [m], camera pose T_wc (4, 4) in the goal frame.
 from __future__ import annotations
 
 import numpy as np
+from vs_interfaces.msg import ControllerStatus
 
-from vs_core.control import LawStatus
 from vs_core.engine import METRICS
-from vs_core.halt import LAW_FAILURE_HALT, Halt, HaltCriteria, Tracker, observe
-
-LAW_FAILURE_CODE = 30
-"""vs_interfaces/ControllerStatus.LAW_FAILURE."""
-
-
-def law_failure_halt(code: int, law_status: int) -> Halt:
-    """The halt of a controller status: RUNNING unless the law failed. A LAW_FAILURE without a law
-    status (the law gave a non-finite twist) counts as a singular Jacobian."""
-    if code != LAW_FAILURE_CODE:
-        return Halt.RUNNING
-    try:
-        status = LawStatus(law_status)
-    except ValueError:
-        status = LawStatus.OK
-    return LAW_FAILURE_HALT.get(status, Halt.SINGULAR_JACOBIAN)
-
-
-def episode_criteria(info) -> HaltCriteria:
-    """The HaltCriteria an EpisodeInfo carries (ValueError when they are invalid)."""
-    return HaltCriteria(success_px=float(info.success_px), steady_iterations=int(info.steady_iterations),
-                        steady_px=float(info.steady_px), max_iterations=int(info.max_iterations),
-                        retreat_m=float(info.retreat_m), fov_px=float(info.fov_px))
+from vs_core.halt import Halt, HaltCriteria, Tracker, law_failure_halt, observe
 
 
 class EpisodeMetrics:
@@ -66,11 +44,14 @@ class EpisodeMetrics:
         return self.halt
 
     def control(self, code: int, law_status: int) -> Halt:
-        """Take the controller's status for the last measurement: a law failure halts there."""
-        halt = law_failure_halt(code, law_status)
-        if halt != Halt.RUNNING:
-            self.halt = halt
-        return halt
+        """Take the controller's status (ControllerStatus code and law_status) for the last measurement:
+        a LAW_FAILURE halts there, by its law status; one without a law failure status (the law gave a
+        non-finite twist) counts as a singular Jacobian. RUNNING for any other code."""
+        if code != ControllerStatus.LAW_FAILURE:
+            return Halt.RUNNING
+        halt = Halt(int(law_failure_halt(np.asarray(law_status))))
+        self.halt = halt if halt != Halt.RUNNING else Halt.SINGULAR_JACOBIAN
+        return self.halt
 
     def end(self, halt: Halt) -> None:
         """End the episode for a reason outside the criteria (node_died)."""

@@ -31,12 +31,12 @@ from vs_interfaces.srv import AbortEpisode
 
 from vs_core.halt import Halt
 from vs_graph import contract, wire
-from vs_graph.convert import Intrinsics, matrix_from_quaternion, point_arrays, stamp_ns, to_stamp
+from vs_graph.convert import Intrinsics, halt_criteria, matrix_from_quaternion, point_arrays, stamp_ns, to_stamp
 from vs_graph.params import declare, load_spec
 from vs_graph.runtime import run_node
 
 from vs_metrics.bag import EpisodeBag, bag_name, ros_type_name
-from vs_metrics.episode import EpisodeMetrics, episode_criteria
+from vs_metrics.episode import EpisodeMetrics
 
 SPECS = load_spec("vs_metrics", "parameters.yaml")
 ABORT_REASONS = {h.label: h for h in (Halt.NODE_DIED, Halt.NO_FEATURES)}
@@ -220,7 +220,7 @@ class MetricsNode(Node):
 
     def _begin(self, rec: Record) -> None:
         x, y, _ = point_arrays(self._goal)
-        rec.metrics = EpisodeMetrics(episode_criteria(rec.info), self._camera.to_core(x, y))
+        rec.metrics = EpisodeMetrics(halt_criteria(rec.info), self._camera.to_core(x, y))
         if self.cfg["record"]:
             i = rec.info
             try:
@@ -300,7 +300,7 @@ class MetricsNode(Node):
             response.success, response.message = False, "no episode is running"
             return response
         if rec.metrics is None:  # nothing measured yet (no goal or camera_info either)
-            rec.metrics = EpisodeMetrics(episode_criteria(rec.info), np.zeros((0, 2)))
+            rec.metrics = EpisodeMetrics(halt_criteria(rec.info), np.zeros((0, 2)))
         self.get_logger().warning(f"episode {rec.info.episode} aborted as {reason.label}; {self._pending(rec)}")
         if rec.measurement:
             self._commit(rec)

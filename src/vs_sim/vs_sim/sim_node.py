@@ -24,32 +24,17 @@ from vs_interfaces.srv import StartEpisode
 
 from vs_core.camera import project
 from vs_core.geometry import se3_exp
-from vs_core.halt import HaltCriteria
 from vs_core.noise import standard_normal
 from vs_core.scene import DEPTH_MODES, Scene, camera_points
 from vs_core.tasks import get_task, start_pose
 from vs_graph import contract, wire
-from vs_graph.convert import Intrinsics, fill_points, period_ns, quaternion_from_matrix, to_stamp
+from vs_graph.convert import Intrinsics, fill_points, halt_criteria, period_ns, quaternion_from_matrix, to_stamp
 from vs_graph.params import declare, load_spec
 from vs_graph.runtime import run_node
 
 SPECS = load_spec("vs_sim", "parameters.yaml")
 RUNNING = "running"
 MAX_TIMINGS = 100_000
-CRITERIA_FIELDS = ("success_px", "steady_iterations", "steady_px", "retreat_m", "fov_px")
-
-
-def episode_criteria(request) -> HaltCriteria:
-    """The halt criteria of a StartEpisode request (a 0 threshold is the docs/spec.md default); ValueError
-    naming the field when one is negative or not finite."""
-    default = HaltCriteria()
-    values = {"max_iterations": int(request.max_iterations)}
-    for name in CRITERIA_FIELDS:
-        value = getattr(request, name)
-        if not np.isfinite(value) or value < 0:
-            raise ValueError(f"{name} must be finite and >= 0 (0: default {getattr(default, name)!r}), got {value!r}")
-        values[name] = value if value > 0 else getattr(default, name)
-    return HaltCriteria(**values)
 
 
 @dataclass
@@ -133,7 +118,7 @@ class SimNode(Node):
                 raise ValueError(f"depth_mode {request.depth_mode!r} is not one of {', '.join(DEPTH_MODES)}")
             if request.max_iterations < 1:
                 raise ValueError("max_iterations must be > 0")
-            criteria = episode_criteria(request)
+            criteria = halt_criteria(request)
         except ValueError as exc:
             response.accepted, response.message = False, str(exc)
             return response
