@@ -61,8 +61,9 @@ PRIMITIVES = {
 }
 """ROS 2 primitive types and their little-endian numpy dtypes (char is uint8 in ROS 2)."""
 
+TIME = struct.Struct("<iI")
+"""builtin_interfaces/Time: sec, nanosec (the stamp of a std_msgs/Header, the time of a Clock)."""
 _U32 = struct.Struct("<I")
-_TIME = struct.Struct("<iI")
 _U32_DTYPE = PRIMITIVES["uint32"]
 _F64_DTYPE = PRIMITIVES["float64"]
 
@@ -115,7 +116,7 @@ class Writer:
         """A std_msgs/Header (builtin_interfaces/Time, then the frame id): the first field of most messages."""
         sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
         self.align(4)
-        self.buf += _TIME.pack(sec, nanosec)
+        self.buf += TIME.pack(sec, nanosec)
         self.string(frame_id)
 
     def u8(self, value: int) -> None:
@@ -165,7 +166,7 @@ class Reader:
 
     def header(self) -> tuple[int, str]:
         """A std_msgs/Header as (stamp [ns], frame id)."""
-        sec, nanosec = self.unpack(_TIME)
+        sec, nanosec = self.unpack(TIME)
         return sec * NS_PER_S + nanosec, self.string()
 
     def u8(self) -> int:
@@ -177,9 +178,9 @@ class Reader:
 
     def string(self) -> str:
         (n,) = self.unpack(_U32)
-        if n < 1:
-            raise DecodeError(f"string length prefix 0 at byte {self.pos - 4} (it counts the terminating NUL)")
-        if self.pos + n > len(self.data):
+        if n < 1 or self.pos + n > len(self.data):
+            if n < 1:
+                raise DecodeError(f"string length prefix 0 at byte {self.pos - 4} (it counts the terminating NUL)")
             raise self._short(n)
         try:
             text = self.data[self.pos:self.pos + n - 1].decode()

@@ -20,11 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vs_graph.cdr import ENCAPSULATION, HEADER_SIZE, DecodeError, Reader, Writer, check_header
+from vs_graph.cdr import ENCAPSULATION, HEADER_SIZE, TIME, DecodeError, Reader, Writer, check_header
 from vs_graph.convert import NS_PER_S
 
-_STAMP = struct.Struct("<iI")
-_STAMP_END = HEADER_SIZE + _STAMP.size
+_STAMP_END = HEADER_SIZE + TIME.size
 _F64 = struct.Struct("<d")
 _VEC6 = struct.Struct("<6d")
 _VEC7 = struct.Struct("<7d")
@@ -36,7 +35,7 @@ def stamp_of(data: bytes) -> int:
     if len(data) < _STAMP_END or data[0] != 0 or data[1] != 1:  # not cdr.LITTLE_ENDIAN (cheaper than a slice)
         check_header(data)
         raise DecodeError(f"message of {len(data)} bytes: no stamp")
-    sec, nanosec = _STAMP.unpack_from(data, HEADER_SIZE)
+    sec, nanosec = TIME.unpack_from(data, HEADER_SIZE)
     return sec * NS_PER_S + nanosec
 
 
@@ -76,12 +75,11 @@ def decode_features(data: bytes) -> Features:
 
 def encode_clock(stamp: int) -> bytes:
     sec, nanosec = divmod(int(stamp), NS_PER_S)
-    return ENCAPSULATION + _STAMP.pack(sec, nanosec)
+    return ENCAPSULATION + TIME.pack(sec, nanosec)
 
 
-def decode_clock(data: bytes) -> int:
-    """The time [ns] of a Clock: its only field, laid out as a Header's stamp."""
-    return stamp_of(data)
+decode_clock = stamp_of
+"""The time [ns] of a Clock: its only field lies where a Header's stamp does."""
 
 
 # --- geometry_msgs/PoseStamped -------------------------------------------------------------------------
