@@ -13,7 +13,6 @@ Executables: ibvs_node, vs25d_node, kd_node, pcsh_node (``main_<method>``).
 from __future__ import annotations
 
 import collections
-import struct
 import time
 
 import numpy as np
@@ -22,7 +21,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 from vs_interfaces.msg import ControllerStatus, FeaturePoints
 
-from vs_graph import contract, wire
+from vs_graph import cdr, contract, wire
 from vs_graph.convert import Intrinsics, point_arrays
 from vs_graph.params import ParameterError, declare
 from vs_graph.runtime import run_node
@@ -100,7 +99,7 @@ class ControllerNode(Node):
         self._stale_reported = False
         try:
             msg = wire.decode_features(data)
-        except (ValueError, struct.error, UnicodeDecodeError) as exc:
+        except cdr.DecodeError as exc:
             self._log_rejected(f"undecodable features message ignored: {exc}")
             return
         decision = self.servo.decide(msg, now_ns)
