@@ -1,5 +1,11 @@
 """The batch engine: many episodes of one control law as one array program.
 
+One step of an episode: ``measure`` measurement k (the camera's view of the target plus the noise
+of ``measurement_noise``), the halt criteria on it (``halt.observe``), the control law, then
+``move`` the camera by the law's twist. ``run`` does all of it for B episodes at once; the
+simulator node calls the same ``measure`` and ``move`` on a batch of one (the halt criteria and the
+law run in the metrics and controller nodes), so a node-graph episode is the batch engine's.
+
 Episodes that halt are removed from the working arrays, so every step only computes the
 running ones. Each episode's arithmetic is independent of the others (per-episode noise
 streams, elementwise linear algebra), so its result does not depend on its batch.
@@ -71,6 +77,36 @@ class Trajectory:
     twists: np.ndarray
 
 
+@dataclass(frozen=True)
+class Measurement:
+    """Measurement k of B episodes: f_true, f_measured (B, N, 2) [px] noise-free and noisy
+    features; z_true (B, N) [m] true point depths."""
+
+    f_true: np.ndarray
+    f_measured: np.ndarray
+    z_true: np.ndarray
+
+
+def measurement_noise(seeds: np.ndarray, noise_px: np.ndarray, k: np.ndarray | int, n_points: int) -> np.ndarray:
+    """Pixel noise (B, N, 2) [px] of measurement k ((B,) or scalar) of B episodes: noise_px (B,) [px]
+    times the draws of their streams seeds (B,) uint64 (``noise.standard_normal``)."""
+    return noise_px[:, None, None] * standard_normal(seeds, k, (n_points, 2))
+
+
+def measure(scene: Scene, T_wc: np.ndarray, noise: np.ndarray) -> Measurement:
+    """What cameras at T_wc (B, 4, 4) (goal frame) measure of ``scene``'s target, with pixel noise
+    (B, N, 2) [px] (``measurement_noise``) added to the true features."""
+    X_c = camera_points(T_wc, scene.target_points)
+    f_true = project(X_c, scene.focal_px)
+    return Measurement(f_true, f_true + noise, X_c[..., 2])
+
+
+def move(T_wc: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
+    """Camera poses (B, 4, 4) after applying the body-frame twists (B, 6) (v, w) for dt (the twist's
+    time unit): ``T_wc @ se3_exp(twist * dt)``."""
+    return T_wc @ se3_exp(twist * dt)
+
+
 def take_state(state: Any, index: np.ndarray) -> Any:
     """A law state (None or a dataclass of arrays with a leading batch axis) for ``index``."""
     if state is None:
@@ -130,14 +166,12 @@ def run(
         fields["halt"][i] = halt[where]
 
     while idx.size:
-        X_c = camera_points(T, X_w)
-        f_true = project(X_c, scene.focal_px)
-        z_true = X_c[..., 2]
         k = tracker.iteration + 1
-        f_meas = f_true + noise_px[idx, None, None] * standard_normal(seeds[idx], k, (n_points, 2))
-        tracker = observe(tracker, criteria, f_meas, f_true, f_star, z_true, T)
+        m = measure(scene, T, measurement_noise(seeds[idx], noise_px[idx], k, n_points))
+        f_meas, z_true = m.f_measured, m.z_true
+        tracker = observe(tracker, criteria, f_meas, m.f_true, f_star, z_true, T)
         if record:
-            steps.append((idx, k, T, f_true, f_meas))
+            steps.append((idx, k, T, m.f_true, f_meas))
 
         running = tracker.halt == Halt.RUNNING
         if not running.all():
@@ -158,7 +192,7 @@ def run(
             keep = ~failed
             idx, T, twist = idx[keep], T[keep], twist[keep]
             tracker, state, law = tracker.take(keep), take_state(state, keep), law.take(keep)
-        T = T @ se3_exp(twist * dt)
+        T = move(T, twist, dt)
 
     trajectory = _assemble(steps, B, n_points) if record else None
     return Results(**fields, trajectory=trajectory)

@@ -1,10 +1,9 @@
 """The simulated camera on the arm: integrates the commanded twist, publishes what the camera sees.
 
-Everything is vs_core on a batch of one, in the batch engine's order (vs_core.engine.run): the start
-pose from ``tasks.start_pose``, features from ``scene.camera_points`` and ``camera.project``, noise
-``noise.standard_normal(seed, k)`` with the StartEpisode seed as the stream, motion ``T @ se3_exp(twist
-* dt)``. So a lockstep episode is the batch engine's episode. Topics, QoS and the lockstep protocol:
-docs/node-graph.md.
+Everything is the batch engine's step (vs_core.engine) on a batch of one: the start pose from
+``tasks.start_pose``, measurement k from ``engine.measure`` with ``engine.measurement_noise`` of the
+StartEpisode seed's stream, the motion from ``engine.move``. So a lockstep episode is the batch engine's
+episode. Topics, QoS and the lockstep protocol: docs/node-graph.md.
 """
 
 from __future__ import annotations
@@ -22,11 +21,9 @@ from std_srvs.srv import Trigger
 from vs_interfaces.msg import EpisodeInfo, EpisodeProgress, FeaturePoints
 from vs_interfaces.srv import StartEpisode
 
-from vs_core.camera import project
-from vs_core.geometry import se3_exp
+from vs_core.engine import measure, measurement_noise, move
 from vs_core.halt import HaltCriteria
-from vs_core.noise import standard_normal
-from vs_core.scene import DEPTH_MODES, Scene, camera_points
+from vs_core.scene import DEPTH_MODES, Scene
 from vs_core.tasks import get_task, start_pose
 from vs_graph import contract, wire
 from vs_graph.convert import Intrinsics, fill_points, period_ns, quaternion_from_matrix, to_stamp
@@ -182,14 +179,11 @@ class SimNode(Node):
     def _publish_measurement(self, stamp: int) -> None:
         """Measurement k = ep.k of the camera at ep.T, stamped ``stamp`` (the engine's k-th observation)."""
         ep = self.episode
-        X_c = camera_points(ep.T, self.scene.target_points)
-        f_true = project(X_c, self.scene.focal_px)
-        z_true = X_c[..., 2]
-        f_meas = f_true + self._noise(ep, ep.k)
+        m = measure(self.scene, ep.T, self._noise(ep, ep.k))
         ep.stamp, ep.twist = stamp, None
         frame, episode = self.cfg["camera_frame"], ep.info.episode
-        messages = [(pub, wire.encode_features(stamp, frame, episode, ep.k, *self.camera.from_core(f[0]), z_true[0]))
-                    for pub, f in ((self._features_pub, f_meas), (self._true_pub, f_true))]
+        messages = [(pub, wire.encode_features(stamp, frame, episode, ep.k, *self.camera.from_core(f[0]), m.z_true[0]))
+                    for pub, f in ((self._features_pub, m.f_measured), (self._true_pub, m.f_true))]
         if self.lockstep:  # after the features, so that the controller starts at once (it stamps with theirs)
             self._clock_ns = stamp
             messages.insert(1, (self._clock_pub, wire.encode_clock(stamp)))
@@ -202,11 +196,10 @@ class SimNode(Node):
             ep.next_noise = (ep.k + 1, self._noise(ep, ep.k + 1))
 
     def _noise(self, ep: Episode, k: int) -> np.ndarray:
-        """Pixel noise (1, N, 2) of measurement k: noise_px times the stream's draws (vs_core.engine's order)."""
+        """Pixel noise (1, N, 2) [px] of measurement k (drawn ahead in lockstep)."""
         if ep.next_noise is not None and ep.next_noise[0] == k:
             return ep.next_noise[1]
-        n_points = self.scene.target_points.shape[0]
-        return ep.noise_px[:, None, None] * standard_normal(ep.seeds, k, (n_points, 2))
+        return measurement_noise(ep.seeds, ep.noise_px, k, self.scene.target_points.shape[0])
 
     def _send(self, messages: list) -> None:
         for pub, msg in messages:
@@ -219,7 +212,7 @@ class SimNode(Node):
         if ep.k >= ep.info.max_iterations:
             self._stop("max_iterations")
             return
-        ep.T = ep.T @ se3_exp(twist[None] * self.dt)
+        ep.T = move(ep.T, twist[None], self.dt)
         ep.k += 1
         stamp = ep.stamp + self.dt_ns if self.lockstep else self.get_clock().now().nanoseconds
         if self.lockstep:
