@@ -35,8 +35,8 @@ import numpy as np
 from vs_core import control, engine, gains, tasks
 from vs_core.geometry import make_pose, se3_exp, so3_exp
 from vs_core.scene import Scene
-from vs_perception.detect import DetectorConfig, MarkerDetector, corner_depths, to_features
-from vs_perception.image_conversion import array_to_image, image_to_mono8
+from vs_graph.image_conversion import array_to_image, image_to_mono8
+from vs_perception.detect import DetectorConfig, MarkerDetector, corner_depths
 from vs_sim.render import Appearance, MarkerRenderer, Sensor
 
 CAMERA_HZ = 30.0
@@ -89,7 +89,7 @@ def node_work(detector: MarkerDetector, msg, K: np.ndarray, sensor: Sensor):
     det = detector.detect(grey)
     if det.ok:
         corner_depths(det.corners, K, None, 0.1)
-        to_features(det.corners, sensor.fx, sensor.fy, sensor.cx, sensor.cy)
+        sensor.to_core(det.corners)
     return det
 
 
@@ -155,7 +155,7 @@ def library_loop(width: int, height: int, method: str, task: str, value: float, 
         det = detector.detect(renderer.render(T[0], iteration=k))
         if not det.ok:
             raise RuntimeError(f"{method} {task} {value}: marker lost at step {k}")
-        f = to_features(det.corners, sensor.fx, sensor.fy, sensor.cx, sensor.cy)[None]
+        f = sensor.to_core(det.corners)[None]
         z = corner_depths(det.corners, sensor.K, None, scene.target_size_m)[None]
         out = law(f, z, state)
         state = out.state

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import Image
 
-from vs_perception import image_conversion as ic
+from vs_graph import image_conversion as ic
 
 pytestmark = pytest.mark.node
 

@@ -9,11 +9,11 @@ import pytest
 from vs_core import tasks
 from vs_core.camera import project
 from vs_core.geometry import make_pose, so3_exp
+from vs_core.marker import Marker
 from vs_core.scene import Scene, camera_points
 from vs_perception.detect import (
-    DetectionStatus, DetectorConfig, MarkerDetector, corner_depths, refine_edges, to_features,
+    DetectionStatus, DetectorConfig, MarkerDetector, corner_depths, refine_edges,
 )
-from vs_perception.marker import Marker
 from vs_sim.render import Appearance, MarkerRenderer, Sensor
 
 pytestmark = pytest.mark.unit
@@ -247,7 +247,7 @@ def test_features_are_relative_to_the_principal_point():
     T = tasks.start_pose("t4", np.array(30.0))
     det = DETECTOR.detect(r.render(T))
     assert det.ok
-    f = to_features(det.corners, sensor.fx, sensor.fy, sensor.cx, sensor.cy)
+    f = sensor.to_core(det.corners)
     # The core's features at focal length fx (a convention error would be whole pixels off).
     np.testing.assert_allclose(f, project(camera_points(T, SCENE.target_points), 780.0), atol=0.1)
 
@@ -276,7 +276,7 @@ def test_edge_fit_falls_back_when_it_would_move_a_corner_far():
 
 
 def test_episode_index_from_stamps():
-    from vs_perception.episode_index import EpisodeIndex
+    from vs_graph.episode_index import EpisodeIndex
 
     index = EpisodeIndex()
     assert [index.index(s) for s in (5, 3, 99)] == [(0, 0), (0, 1), (0, 2)]  # no episode: arrival order
@@ -366,20 +366,27 @@ def test_detector_refuses_what_is_not_a_grey_image():
         DetectorConfig(refinement="magic")
 
 
-def test_vs_perception_never_depends_on_the_simulator():
-    """The detector runs on any camera's images: no vs_sim in its manifest or its imports."""
+NODE_PACKAGES = {"vs_sim", "vs_controllers", "vs_metrics", "vs_perception"}
+
+
+@pytest.mark.parametrize("package", ["vs_perception", "vs_sim"])
+def test_the_camera_and_the_detector_depend_on_no_other_node_package(package):
+    """The detector runs on any camera's images and the simulated camera needs no detector: neither
+    names another node package (nor vs_orchestrator) in its manifest or its imports; what both use
+    (the marker, the Image conversion, the episode index) is in vs_core and vs_graph."""
     import ast
     from pathlib import Path
 
     from catkin_pkg.package import parse_package
 
-    root = Path(__file__).resolve().parents[1] / "src" / "vs_perception"
-    package = parse_package(str(root))
+    forbidden = (NODE_PACKAGES | {"vs_orchestrator"}) - {package}
+    root = Path(__file__).resolve().parents[1] / "src" / package
+    manifest = parse_package(str(root))
     names = {d.name for group in ("build_depends", "exec_depends", "build_export_depends", "test_depends")
-             for d in getattr(package, group)}
-    assert "vs_sim" not in names and "vs_controllers" not in names
+             for d in getattr(manifest, group)}
+    assert not names & forbidden
     for path in root.rglob("*.py"):
         tree = ast.parse(path.read_text())
         imported = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         imported |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
-        assert not imported & {"vs_sim", "vs_controllers", "vs_orchestrator"}, path
+        assert not imported & forbidden, path

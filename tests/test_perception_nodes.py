@@ -17,14 +17,14 @@ from vs_interfaces.msg import DetectorStatus, EpisodeInfo, FeaturePoints
 from vs_core import tasks
 from vs_core.camera import project
 from vs_core.geometry import make_pose
+from vs_core.marker import Marker
 from vs_core.scene import Scene, camera_points
 from vs_graph import contract
 from vs_graph.convert import Intrinsics, fill_pose, stamp_ns, to_stamp
+from vs_graph.image_conversion import array_to_image, image_to_array
 from vs_graph.params import ParameterError
 from vs_perception.detect import DetectionStatus
 from vs_perception.detector_node import DetectorNode
-from vs_perception.image_conversion import array_to_image, image_to_array
-from vs_perception.marker import Marker
 from vs_sim.camera_node import CameraNode
 from vs_sim.render import Appearance, MarkerRenderer, Sensor
 

@@ -7,12 +7,14 @@
   <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <depend>vs_core</depend>
   <depend>vs_interfaces</depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -3,10 +3,11 @@
 <package format="3">
   <name>vs_perception</name>
   <version>0.1.0</version>
-  <description>Camera images to feature points: the printed fiducial marker, an OpenCV ArUco/AprilTag detector node publishing FeaturePoints, and the one sensor_msgs/Image to numpy conversion.</description>
+  <description>Camera images to feature points: an OpenCV ArUco/AprilTag detector node publishing FeaturePoints.</description>
   <maintainer email="maintainers@vs-workbench.dev">VS Workbench Maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <depend>vs_core</depend>
   <depend>vs_interfaces</depend>
   <depend>vs_graph</depend>
   <exec_depend>rclpy</exec_depend>

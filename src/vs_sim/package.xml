@@ -10,7 +10,6 @@
   <depend>vs_core</depend>
   <depend>vs_interfaces</depend>
   <depend>vs_graph</depend>
-  <depend>vs_perception</depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

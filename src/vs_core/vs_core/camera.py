@@ -1,7 +1,9 @@
 """Pinhole camera in pixels and the point-feature interaction matrix.
 
 Pixel coordinates (u, v) are relative to the principal point, u right, v down, in the
-camera optical frame (x right, y down, z forward). The image plane is unbounded.
+camera optical frame (x right, y down, z forward). The image plane is unbounded. A real
+camera's image coordinates (x, y) (OpenCV's and sensor_msgs/CameraInfo's, with K = [fx 0 cx;
+0 fy cy; 0 0 1]) are core pixels of focal length fx through ``image_to_core``.
 """
 
 from __future__ import annotations
@@ -26,6 +28,19 @@ def project(X_c: np.ndarray, focal_px: float | np.ndarray = FOCAL_PX) -> np.ndar
     z = X_c[..., 2:3]
     z = np.where(z == 0.0, np.finfo(float).tiny, z)
     return focal * X_c[..., :2] / z
+
+
+def image_to_core(xy: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """Image coordinates (..., N, 2) [px] -> core features (..., N, 2) [px]: u = x - cx,
+    v = (y - cy) fx / fy (relative to the principal point, square pixels of focal length fx)."""
+    xy = np.asarray(xy, dtype=float)
+    return np.stack([xy[..., 0] - cx, (xy[..., 1] - cy) * (fx / fy)], -1)
+
+
+def core_to_image(f: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """Core features (..., N, 2) [px] -> image coordinates (..., N, 2) [px], the inverse of ``image_to_core``."""
+    f = np.asarray(f, dtype=float)
+    return np.stack([f[..., 0] + cx, f[..., 1] * (fy / fx) + cy], -1)
 
 
 def interaction_matrix(f: np.ndarray, z: np.ndarray, focal_px: float | np.ndarray = FOCAL_PX) -> np.ndarray:

@@ -15,6 +15,8 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Twist
 from sensor_msgs.msg import CameraInfo
 
+from vs_core.camera import core_to_image, image_to_core
+
 NS_PER_S = 1_000_000_000
 
 
@@ -77,14 +79,15 @@ class Intrinsics:
         y = np.asarray(y, dtype=float)
         if self.is_core:
             return np.stack([x, y], -1)
-        return np.stack([x - self.cx, (y - self.cy) * (self.fx / self.fy)], -1)
+        return image_to_core(np.stack([x, y], -1), self.fx, self.fy, self.cx, self.cy)
 
     def from_core(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Core features f (..., N, 2) -> image coordinates x, y (..., N) [px]."""
         f = np.asarray(f, dtype=float)
         if self.is_core:
             return f[..., 0].copy(), f[..., 1].copy()
-        return f[..., 0] + self.cx, f[..., 1] * (self.fy / self.fx) + self.cy
+        xy = core_to_image(f, self.fx, self.fy, self.cx, self.cy)
+        return xy[..., 0], xy[..., 1]
 
     def to_msg(self, frame_id: str, width: int = 0, height: int = 0) -> CameraInfo:
         """A CameraInfo of an undistorted camera (plumb_bob, D = 0) with these intrinsics.

@@ -1,1 +1,1 @@
-"""Camera images to feature points: the fiducial marker, its detector, the Image <-> numpy codec."""
+"""Camera images to feature points: the marker detector (OpenCV ArUco/AprilTag) and its node."""

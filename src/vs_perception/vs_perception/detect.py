@@ -1,6 +1,6 @@
 """Marker detection in one grey image with OpenCV's cv2.aruco (no ROS).
 
-``MarkerDetector.detect`` finds the target marker (``marker.Marker``) and returns its four outer
+``MarkerDetector.detect`` finds the target marker (``vs_core.marker.Marker``) and returns its four outer
 corners in the target's fixed order (marker corners 0..3: top-left, top-right, bottom-right,
 bottom-left as printed), in image coordinates [px] of OpenCV's convention (pixel (col, row) centred
 at x = col, y = row), refined to sub-pixel accuracy in two stages: ``cv2.cornerSubPix`` inside the
@@ -9,7 +9,7 @@ fitted to each of the marker's four outer edges and the corners taken as the lin
 cornerSubPix alone is biased on a square's outer (L-shaped) corners, by 0.1 to 0.4 px towards the
 inside of the marker on the workbench's renders; the edge lines use every pixel of the border and
 remove that bias (tests/test_perception.py records both). The caller turns the corners into core
-features with the camera's intrinsics (``to_features``).
+features with the camera's intrinsics (``vs_core.camera.image_to_core``).
 
 Edge fit: along each side, profiles normal to it (bilinear samples every 0.25 px, up to half a cell
 or ``edge_halfwidth_px`` either side, sides' ends within 0.6 cell of a corner left out) locate the
@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from vs_perception.marker import BORDER_BITS, Marker
+from vs_core.marker import BORDER_BITS, Marker
 
 REFINEMENTS = {
     "edges": cv2.aruco.CORNER_REFINE_SUBPIX,
@@ -253,13 +253,6 @@ def refine_edges(image: np.ndarray, corners: np.ndarray, cells: int, halfwidth_p
     if not np.all(np.isfinite(c)) or np.max(np.linalg.norm(c - start, axis=1)) > max_shift_px:
         return start
     return c
-
-
-def to_features(corners: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
-    """Image coordinates (..., N, 2) [px] -> core features (..., N, 2) [px]: u = x - cx,
-    v = (y - cy) fx / fy (relative to the principal point, square pixels of focal length fx)."""
-    corners = np.asarray(corners, dtype=float)
-    return np.stack([corners[..., 0] - cx, (corners[..., 1] - cy) * (fx / fy)], -1)
 
 
 def corner_depths(corners: np.ndarray, K: np.ndarray, D: np.ndarray | None, size_m: float) -> np.ndarray | None:

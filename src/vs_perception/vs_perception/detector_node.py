@@ -1,12 +1,12 @@
 """The marker detector node: sensor_msgs/Image + CameraInfo in, FeaturePoints out.
 
-Every image is converted once (``image_conversion``), searched for the target marker
+Every image is converted once (``vs_graph.image_conversion``), searched for the target marker
 (``detect.MarkerDetector``) and, when all four corners are certain, published as the feature-point
 message the controllers take: header = the image's header (stamp and frame), the corners in the
 target's fixed order, in the pixel convention of parameter ``coordinates`` (default: relative to the
 principal point of camera_info, square pixels of focal length fx, as the simulator's features), and
 each corner's depth from the marker's pose (known size). Episode and iteration come from the image
-stamp and the simulator's EpisodeInfo (``episode_index``).
+stamp and the simulator's EpisodeInfo (``vs_graph.episode_index``).
 
 Every image gets a vs_interfaces/DetectorStatus on ``~/status``. No marker, a wrong id, a marker cut
 by the image border (or lost there since the last detection) or seen twice publishes no features:
@@ -25,14 +25,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from vs_interfaces.msg import DetectorStatus, EpisodeInfo, FeaturePoints
 
+from vs_core.marker import Marker
 from vs_graph import contract
 from vs_graph.convert import Intrinsics, fill_points, stamp_ns, to_stamp
+from vs_graph.episode_index import EpisodeIndex
+from vs_graph.image_conversion import ImageFormatError, image_to_mono8
 from vs_graph.params import ParameterError, declare, load_spec
 from vs_graph.runtime import run_node
-from vs_perception.detect import DetectionStatus, DetectorConfig, MarkerDetector, corner_depths, to_features
-from vs_perception.episode_index import EpisodeIndex
-from vs_perception.image_conversion import ImageFormatError, image_to_mono8
-from vs_perception.marker import Marker
+from vs_perception.detect import DetectionStatus, DetectorConfig, MarkerDetector, corner_depths
 
 SPECS = load_spec("vs_perception", "detector_parameters.yaml")
 NODE_NAME = "detector_node"
@@ -134,9 +134,8 @@ class DetectorNode(Node):
                                   self.cfg["marker_size_m"])
             if depth is None:
                 message = "no marker pose: depth left empty"
-        i = self._intrinsics
         if self.cfg["coordinates"] == "principal_point":
-            f = to_features(detection.corners, i.fx, i.fy, i.cx, i.cy)
+            f = self._intrinsics.to_core(detection.corners[:, 0], detection.corners[:, 1])
         else:
             f = detection.corners
         out = FeaturePoints(episode=episode, iteration=iteration)

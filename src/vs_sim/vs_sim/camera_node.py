@@ -19,14 +19,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from vs_interfaces.msg import EpisodeInfo
 
+from vs_core.marker import Marker
 from vs_core.scene import Scene
 from vs_graph import contract
 from vs_graph.convert import Intrinsics, pose_matrix, stamp_ns
+from vs_graph.episode_index import EpisodeIndex
+from vs_graph.image_conversion import array_to_image
 from vs_graph.params import ParameterError, declare, load_spec
 from vs_graph.runtime import run_node
-from vs_perception.episode_index import EpisodeIndex
-from vs_perception.image_conversion import array_to_image
-from vs_perception.marker import Marker
 from vs_sim.render import Appearance, MarkerRenderer, Sensor
 
 SPECS = load_spec("vs_sim", "camera_parameters.yaml")

@@ -2,13 +2,13 @@
 
 Frames and conventions are vs_core's (docs/spec.md): the world is the goal camera frame, camera poses
 T_wc (4, 4) map camera to world coordinates, camera optical frame x right, y down, z forward. The
-target square of ``Scene`` is the marker's outer black border (``vs_perception.marker``): its corners
+target square of ``Scene`` is the marker's outer black border (``vs_core.marker``): its corners
 ``Scene.target_points`` are the marker's corners 0..3, top-left, top-right, bottom-right, bottom-left.
 
 Image coordinates (x, y) [px] follow OpenCV and sensor_msgs/CameraInfo: the centre of pixel (col, row)
 is at x = col, y = row, and pixel (col, row) covers [col - 0.5, col + 0.5] x [row - 0.5, row + 0.5].
 A camera point X_c projects to x = fx X/Z + cx, y = fy Y/Z + cy; the core's features are
-u = x - cx, v = (y - cy) fx / fy (``Sensor.to_core``).
+``vs_core.camera.image_to_core`` of those (``Sensor.to_core``).
 
 Rendering: the sheet (marker and white quiet zone) is a plane textured with one texel per cell.
 Each pixel's grey level is the mean of n x n point samples of that texture (n = ``supersampling``;
@@ -31,10 +31,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from vs_core.camera import FOCAL_PX
+from vs_core.camera import FOCAL_PX, core_to_image, image_to_core
 from vs_core.geometry import invert_pose
+from vs_core.marker import Marker
 from vs_core.scene import Scene
-from vs_perception.marker import Marker
 
 IMAGE_NOISE_STREAM = 0x1A6E
 """Third word of the image-noise seed sequence (seed, iteration, IMAGE_NOISE_STREAM): keeps the pixel
@@ -83,14 +83,12 @@ class Sensor:
         return np.stack([self.fx * X_c[..., 0] / z + self.cx, self.fy * X_c[..., 1] / z + self.cy], -1)
 
     def to_core(self, xy: np.ndarray) -> np.ndarray:
-        """Image coordinates (..., N, 2) [px] -> core features (..., N, 2): (x - cx, (y - cy) fx / fy)."""
-        xy = np.asarray(xy, dtype=float)
-        return np.stack([xy[..., 0] - self.cx, (xy[..., 1] - self.cy) * (self.fx / self.fy)], -1)
+        """Image coordinates (..., N, 2) [px] -> core features (..., N, 2) (``vs_core.camera.image_to_core``)."""
+        return image_to_core(xy, self.fx, self.fy, self.cx, self.cy)
 
     def from_core(self, f: np.ndarray) -> np.ndarray:
         """Core features (..., N, 2) [px] -> image coordinates (..., N, 2) [px]."""
-        f = np.asarray(f, dtype=float)
-        return np.stack([f[..., 0] + self.cx, f[..., 1] * (self.fy / self.fx) + self.cy], -1)
+        return core_to_image(f, self.fx, self.fy, self.cx, self.cy)
 
     def inside(self, xy: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
         """(..., N) True where image points lie on the sensor, at least ``margin_px`` inside its edges
