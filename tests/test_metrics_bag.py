@@ -269,3 +269,40 @@ def test_abort_episode_ends_it_with_the_reason_given(context, tmp_path):
     assert (g.metrics.results[-1].halt_reason, g.metrics.results[-1].iterations) == ("no_features", 0)
     bag = replay.read_bag(tmp_path / "bags" / bag_name("ibvs", "t1", 30.0, 0.0, "true", 0))
     assert replay.recorded_result(bag)["halt_reason"] == "no_features"
+
+
+def test_an_abort_before_goal_and_camera_info_still_leaves_the_episodes_bag(context, tmp_path):
+    """No simulator, so no goal_features or camera_info: an episode aborted on its EpisodeInfo alone
+    ends with its result, and its bag holds the EpisodeInfo and the result."""
+    from vs_interfaces.srv import AbortEpisode
+
+    metrics = MetricsNode(context=context, parameter_overrides=[Parameter("bag_dir", value=str(tmp_path / "bags"))])
+    probe = rclpy.create_node("probe", context=context)
+    episode_pub = probe.create_publisher(EpisodeInfo, contract.EPISODE, contract.LATCHED)
+    abort = probe.create_client(AbortEpisode, contract.ABORT_EPISODE)
+    results = []
+    probe.create_subscription(EpisodeResult, contract.EPISODE_RESULT, results.append, contract.RESULTS)
+    step = Stepper(context, metrics, probe)
+    try:
+        step.until(lambda: abort.service_is_ready() and episode_pub.get_subscription_count(), what="discovery")
+        assert not metrics.ready
+        info = EpisodeInfo(episode=3, method="ibvs", task="t1", value=30.0, noise_px=0.0, depth_mode="true", trial=0,
+                           max_iterations=50, success_px=1.0, steady_iterations=5, steady_px=0.1, retreat_m=10.0,
+                           fov_px=3000.0, rate_hz=RATE, lockstep=True)
+        info.header.stamp.sec = 7
+        episode_pub.publish(info)
+
+        def aborted():  # refused ("no episode is running") until the EpisodeInfo is in
+            future = abort.call_async(AbortEpisode.Request(reason=AbortEpisode.Request.NO_FEATURES))
+            step.until(future.done, what="abort response")
+            return future.result().success
+
+        step.until(aborted, what="abort accepted")
+        step.until(lambda: results, what="episode result")
+    finally:
+        step.close()
+    assert (results[0].episode, results[0].halt_reason, results[0].iterations) == (3, "no_features", 0)
+    bag = replay.read_bag(tmp_path / "bags" / bag_name("ibvs", "t1", 30.0, 0.0, "true", 0))
+    assert sorted(bag) == ["/episode", "/episode_result"]
+    assert bag["/episode"][0][0] == bag["/episode_result"][0][0] == 7_000_000_000
+    assert replay.recorded_result(bag)["halt_reason"] == "no_features"

@@ -107,6 +107,11 @@ class MetricsNode(Node):
         self.create_service(AbortEpisode, contract.ABORT_EPISODE, self._on_abort)
         self.get_logger().info(f"up: bags {'in ' + str(self.bag_dir.resolve()) if cfg['record'] else 'off'}")
 
+    @property
+    def ready(self) -> bool:
+        """goal_features and camera_info are in: an episode begins (and opens its bag) on its EpisodeInfo."""
+        return self._goal is not None and self._camera is not None
+
     # --- inputs -----------------------------------------------------------------------------------
 
     def _on_incompatible(self, kind: str, info) -> None:
@@ -167,7 +172,7 @@ class MetricsNode(Node):
     def _advance(self) -> None:
         """Observe every measurement whose messages are all here, in order, until the halt."""
         rec = self._record
-        if rec is None or rec.done or self._goal is None or self._camera is None:
+        if rec is None or rec.done or not self.ready:
             return
         if rec.metrics is None:
             self._begin(rec)
@@ -219,8 +224,13 @@ class MetricsNode(Node):
             rec.awaiting_control = True
 
     def _begin(self, rec: Record) -> None:
-        x, y, _ = point_arrays(self._goal)
-        rec.metrics = EpisodeMetrics(episode_criteria(rec.info), self._camera.to_core(x, y))
+        """Start measuring ``rec`` and open its bag. Before goal_features and camera_info (an abort came
+        first) nothing can be observed: no goal, and the bag has what is in."""
+        f_star = np.zeros((0, 2))
+        if self.ready:
+            x, y, _ = point_arrays(self._goal)
+            f_star = self._camera.to_core(x, y)
+        rec.metrics = EpisodeMetrics(episode_criteria(rec.info), f_star)
         if self.cfg["record"]:
             i = rec.info
             try:
@@ -231,7 +241,8 @@ class MetricsNode(Node):
             stamp0 = stamp_ns(i.header.stamp)
             self._write(rec, "episode", stamp0, serialize_message(i))
             for kind in ("goal", "camera_info"):
-                self._write(rec, kind, stamp0, self._latched[kind])
+                if kind in self._latched:
+                    self._write(rec, kind, stamp0, self._latched[kind])
 
     def _publish_progress(self, rec: Record, halt: Halt) -> bytes:
         data = wire.encode_progress(rec.stamp, rec.info.episode, max(rec.metrics.iteration, 0),
@@ -276,7 +287,7 @@ class MetricsNode(Node):
 
     def _pending(self, rec: Record) -> str:
         """What the episode waits for (for the log of an aborted episode)."""
-        if rec.metrics is None:
+        if not self.ready:
             return "no goal_features or camera_info yet"
         k = rec.metrics.iteration
         if rec.awaiting_control:
@@ -299,8 +310,8 @@ class MetricsNode(Node):
         if rec is None or rec.done:
             response.success, response.message = False, "no episode is running"
             return response
-        if rec.metrics is None:  # nothing measured yet (no goal or camera_info either)
-            rec.metrics = EpisodeMetrics(episode_criteria(rec.info), np.zeros((0, 2)))
+        if rec.metrics is None:  # no goal or camera_info yet: its bag opens now
+            self._begin(rec)
         self.get_logger().warning(f"episode {rec.info.episode} aborted as {reason.label}; {self._pending(rec)}")
         if rec.measurement:
             self._commit(rec)

@@ -50,10 +50,6 @@ topic remappings (from -> to) and parameters."""
 UNSATURATED = {"max_linear_speed": math.inf, "max_angular_speed": math.inf}
 """Controller speed limits off, as the graph engine runs them (the batch engine has none)."""
 
-"""Halt label of an image-path episode whose detector gave no features for a measurement (the marker
-left the image or was lost): the lockstep loop cannot go on without a twist for it. Not a label of
-vs_core.halt.Halt."""
-
 
 @dataclass(frozen=True)
 class ImageEpisode:
@@ -177,9 +173,10 @@ def run_episode(ep: ImageEpisode, timeout_s: float = 120.0, executor_kind: str =
              "interaction": ep.interaction, **sim_time, **ep.controller}))
         nodes.append(controller)
         status_topic = f"{controller.get_name()}/status"
-        nodes.append(MetricsNode(context=context, parameter_overrides=params(
-            {"record": bag_dir is not None, "bag_dir": str(bag_dir or "."), "status_topic": status_topic})))
-        harness = _Harness(context, status_topic, ep)
+        metrics = MetricsNode(context=context, parameter_overrides=params(
+            {"record": bag_dir is not None, "bag_dir": str(bag_dir or "."), "status_topic": status_topic}))
+        nodes.append(metrics)
+        harness = _Harness(context, status_topic, ep, metrics)
         nodes.append(harness.node)
         executor = make_executor(context, executor_kind)
         for node in nodes:
@@ -191,7 +188,7 @@ def run_episode(ep: ImageEpisode, timeout_s: float = 120.0, executor_kind: str =
         while harness.result is None:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"image-loop episode {ep} gave no result within {timeout_s:g} s")
-            if harness.lost is not None and not harness.aborting:
+            if harness.lost is not None and not harness.aborted:
                 harness.abort(executor, timeout_s)
             executor.spin_once(timeout_sec=0.05)
         wall = time.perf_counter() - start
@@ -210,7 +207,7 @@ class _Harness:
     """Starts the episode, records what it goes through, and ends it when the detector gave no
     features for a measurement (the metrics node would wait for them forever)."""
 
-    def __init__(self, context, status_topic: str, ep: ImageEpisode):
+    def __init__(self, context, status_topic: str, ep: ImageEpisode, metrics):
         import rclpy
         from geometry_msgs.msg import PoseStamped
         from std_srvs.srv import Trigger
@@ -220,6 +217,7 @@ class _Harness:
         from vs_graph import contract
 
         self.ep = ep
+        self.metrics = metrics
         self.node = n = rclpy.create_node("image_loop_harness", context=context)
         self._types = {"start": StartEpisode, "trigger": Trigger, "abort": AbortEpisode, "controller": ControllerStatus,
                        "detector": DetectorStatus}
@@ -232,7 +230,7 @@ class _Harness:
         self.detector_ready = ep.features != "image"
         self.result = None
         self.lost: int | None = None
-        self.aborting = False
+        self.aborted = False
         n.create_subscription(FeaturePoints, contract.FEATURES, self._on_measured, contract.STREAM)
         n.create_subscription(FeaturePoints, contract.FEATURES_TRUE, self._on_true, contract.STREAM)
         n.create_subscription(PoseStamped, contract.CAMERA_POSE, self._on_pose, contract.STREAM)
@@ -243,7 +241,8 @@ class _Harness:
     # --- readiness and episode control --------------------------------------------------------
 
     def wait_ready(self, executor, timeout_s: float) -> None:
-        """Until the controller has its goal and intrinsics, the detector its camera_info, and the
+        """Until the controller has its goal and intrinsics, the detector its camera_info, the metrics
+        node its goal and camera_info (so that the episode's bag opens with its EpisodeInfo), and the
         services and every stream of the loop are matched."""
         from vs_graph import contract
 
@@ -252,6 +251,7 @@ class _Harness:
         checks = {
             "controller ready": lambda: self.controller_ready,
             "detector ready": lambda: self.detector_ready,
+            "metrics ready": lambda: self.metrics.ready,
             "start_episode, abort_episode": lambda: self._start.service_is_ready() and self._abort.service_is_ready(),
             "camera_pose -> camera, metrics": lambda: n.count_subscribers(contract.CAMERA_POSE) >= (3 if image else 2),
             "camera/image -> detector": lambda: not image or n.count_subscribers("camera/image") >= 1,
@@ -288,11 +288,13 @@ class _Harness:
         self._call(executor, self._stop, self._types["trigger"].Request(), timeout_s)
 
     def abort(self, executor, timeout_s: float) -> None:
-        """End the episode at the measurement the detector lost: the metrics node closes it."""
-        self.aborting = True
+        """End the episode at the measurement the detector lost: the metrics node closes it. Refused
+        while the metrics node has not had the episode's EpisodeInfo: ``aborted`` stays False, to try
+        again."""
         abort = self._types["abort"]
-        self._call(executor, self._abort, abort.Request(reason=abort.Request.NO_FEATURES), timeout_s)
-        if not self.ep.lockstep:
+        response = self._call(executor, self._abort, abort.Request(reason=abort.Request.NO_FEATURES), timeout_s)
+        self.aborted = response is not None and response.success
+        if self.aborted and not self.ep.lockstep:
             self.stop(executor, timeout_s)
 
     # --- inputs -------------------------------------------------------------------------------
