@@ -105,37 +105,88 @@ def test_a_metrics_lag_changes_neither_results_nor_bags(tmp_path):
 LONG = HaltCriteria(success_px=1e-9, steady_px=1e-12, max_iterations=600)
 
 
+KILL_AT = 20
+"""The measurement of episode 1 at which a node is killed."""
+
+
+class ProgressWatch:
+    """A node of this process on a worker's ROS domain that calls ``on_progress(msg)`` for every
+    EpisodeProgress it sees, spun in a thread of its own (best-effort: it never holds the graph up)."""
+
+    def __init__(self, domain: int, on_progress):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from vs_graph import contract
+        from vs_graph.runtime import PROFILES_ENV, discovery_profile
+        from vs_interfaces.msg import EpisodeProgress
+
+        os.environ.setdefault(PROFILES_ENV, discovery_profile())  # as the graph engine's own participants
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("progress_watch", context=self.context)
+        self.node.create_subscription(EpisodeProgress, contract.EPISODE_PROGRESS, on_progress, contract.SENSOR)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        import rclpy
+
+        self._stop.set()
+        self._thread.join()
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
 @pytest.mark.parametrize("role", ["controller", "sim", "metrics"])
 def test_a_node_that_dies_ends_its_episode_as_node_died(tmp_path, role):
-    """Every episode runs 600 steps; the node ``role`` is killed (SIGKILL) 0.5 s into episode 1."""
+    """Every episode runs 600 steps; the node ``role`` is killed (SIGKILL) when episode 1 reaches
+    measurement KILL_AT (seen on episode_progress). The worker sees the death (not a timeout)."""
     episodes = [Episode("ibvs", "t3", 20.0, 0.0, "true", 0), Episode("ibvs", "t1", 30.0, 0.2, "true", 0),
                 Episode("ibvs", "t4", 40.0, 0.0, "true", 0)]
     procs = {}
-    killed = []
+    deaths = []
+    killed = threading.Event()
 
     def on_event(worker, event, details):
         if event == "started":
             procs.update(details["processes"])
-        if event == "running" and details["index"] == 1:
-            def kill():
-                time.sleep(0.5)
-                killed.append(procs[role].pid)
-                os.kill(procs[role].pid, signal.SIGKILL)
-            threading.Thread(target=kill, daemon=True).start()
+        elif event == "died":
+            deaths.append((details["index"], details["dead"]))
+
+    def on_progress(msg):
+        if msg.episode == 1 and msg.iteration >= KILL_AT and not killed.is_set():
+            killed.set()
+            os.kill(procs[role].pid, signal.SIGKILL)
 
     bag_dir = tmp_path / "bags"
-    options = graph.GraphOptions(workers=1, bag_dir=bag_dir, log_dir=tmp_path / "logs", on_event=on_event)
-    t0 = time.monotonic()
-    rows = graph.run_episodes(episodes, 0, criteria=LONG, options=options)
-    assert time.monotonic() - t0 < 120
-    assert killed
+    domains, locks = graph.claim_domains(1)
+    watch = ProgressWatch(domains[0], on_progress)
+    try:
+        options = graph.GraphOptions(workers=1, bag_dir=bag_dir, log_dir=tmp_path / "logs", domains=domains,
+                                     on_event=on_event)
+        rows = graph.run_episodes(episodes, 0, criteria=LONG, options=options)
+    finally:
+        watch.close()
+        for fh in locks:
+            fh.close()
+    assert killed.is_set()
+    assert deaths == [(1, [role])]
     ref = batch.run_episodes(episodes, 0, criteria=LONG)
     died = rows[1]
     assert died["halt_reason"] == "node_died", rows
     if role == "metrics":
         assert died["iterations"] == 0 and np.isnan(died["final_error_px"])
     else:
-        assert 0 < died["iterations"] < LONG.max_iterations, rows
+        assert KILL_AT <= died["iterations"] < LONG.max_iterations, rows
     for i in (0, 2):
         assert (rows[i]["halt_reason"], rows[i]["iterations"]) == (ref[i]["halt_reason"], ref[i]["iterations"]), (i, rows)
     # Episode 0's bag is complete and closed although its metrics node may have been killed since.

@@ -34,6 +34,7 @@ import pytest
 
 from vs_core.engine import RESULT_COLUMNS
 from vs_core.geometry import rotation_angle
+from vs_graph.convert import period_ns
 from vs_orchestrator import batch
 from vs_orchestrator.config import Episode
 from vs_orchestrator.image_loop import ImageEpisode, run_episode
@@ -107,15 +108,23 @@ def test_image_loop_converges_close_to_the_feature_loop(method, task, value, ros
 
 
 def test_image_loop_at_a_fixed_rate(ros_domain_id):
-    """Not in lockstep: the simulator ticks at 30 Hz of wall time and integrates the latest twist;
-    the camera, the detector and the controller keep up, and the episode converges."""
-    result = run_episode(ImageEpisode("ibvs", "t1", 30.0, rate_hz=30.0, lockstep=False, max_iterations=200))
+    """Not in lockstep: the simulator ticks at 30 Hz of wall time and integrates the latest twist, the
+    camera, detector and controller follow, and the episode converges. How closely it tracks the
+    lockstep episode depends on the machine (a twist that misses its tick is applied a tick later),
+    so only convergence and the pace are asserted.
+
+    The pace, from the simulator's stamps: measurement 0 is stamped when the episode starts, and
+    measurement k >= 1 at the simulator's (k+1)-th tick after it. An rcl timer's next tick is due a
+    whole period after the one before and never earlier than the moment it last ran, so measurement
+    k is stamped at least (k - 1) periods after measurement 0, however loaded the machine; a loop
+    paced by anything faster (lockstep runs at 50-100 steps/s) is not."""
+    rate = 30.0
+    result = run_episode(ImageEpisode("ibvs", "t1", 30.0, rate_hz=rate, lockstep=False, max_iterations=200))
     assert result.row["halt_reason"] == "success" and result.row["final_error_true_px"] < 1.0
-    lockstep = run_episode(ImageEpisode("ibvs", "t1", 30.0, rate_hz=30.0))
-    assert abs(result.row["iterations"] - lockstep.row["iterations"]) <= 3
-    # Paced by the wall clock: never faster than 30 Hz (lockstep runs as fast as the nodes can, here
-    # 50-100 steps/s); slower only when the machine cannot keep up (a tick comes late).
-    assert result.steps_per_s < 30.0 * 1.1
+    K = result.row["iterations"]
+    assert len(result.stamps) == K + 1 and K > 10
+    since_start = result.stamps[1:] - result.stamps[0]
+    assert np.all(since_start >= np.arange(K) * period_ns(rate)), since_start
 
 
 @pytest.mark.parametrize("method", ["ibvs", "pcsh"])

@@ -22,7 +22,7 @@ from vs_core.halt import HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
 from vs_graph import contract
-from vs_graph.convert import fill_twist, point_arrays, pose_matrix, stamp_ns, to_stamp
+from vs_graph.convert import fill_twist, period_ns, point_arrays, pose_matrix, stamp_ns, to_stamp
 from vs_sim.sim_node import SimNode
 
 pytestmark = pytest.mark.node
@@ -171,9 +171,9 @@ def test_lockstep_waits_for_the_twist_and_the_progress_and_stops_at_a_halt(rig):
     assert r.got["features"][1].iteration == 1
     r.progress(4, 1, "success")
     r.answer(np.zeros(6), stamp + DT_NS)
-    r.step.spin_for(0.2)
-    assert len(r.got["features"]) == 2 and not r.sim.episode.running
-    assert r.sim.episode.stop_reason == "success"
+    r.step.until(lambda: not r.sim.episode.running, what="the stop at the halt verdict")
+    r.step.spin_for(0.2)  # a measurement after the halt would show up now
+    assert len(r.got["features"]) == 2 and r.sim.episode.stop_reason == "success"
 
 
 def test_with_metrics_lag_the_sim_runs_ahead_of_the_verdicts_by_at_most_the_lag(rig):
@@ -191,7 +191,8 @@ def test_with_metrics_lag_the_sim_runs_ahead_of_the_verdicts_by_at_most_the_lag(
     r.wait_measurements(4)
     r.progress(6, 1, "steady")  # a halt verdict stops the sim even while it is ahead
     r.answer(np.full(6, 1e-3), stamp0 + 3 * DT_NS)
-    r.step.spin_for(0.2)
+    r.step.until(lambda: not r.sim.episode.running, what="the stop at the halt verdict")
+    r.step.spin_for(0.2)  # a measurement after the halt would show up now
     assert len(r.got["features"]) == 4 and r.sim.episode.stop_reason == "steady"
 
 
@@ -225,7 +226,7 @@ def test_stop_service_and_max_iterations(rig):
     for k in range(3):
         r.wait_measurements(k + 1)
         r.answer(np.zeros(6), stamp_ns(r.got["features"][k].header.stamp))
-    r.step.spin_for(0.1)
+    r.step.until(lambda: not r.sim.episode.running, what="the stop at max_iterations")
     assert len(r.got["features"]) == 3 and r.sim.episode.stop_reason == "max_iterations"
     assert not r.call(r.stop, Trigger.Request()).success
     assert r.start_episode(episode=1).accepted
@@ -249,6 +250,11 @@ def test_bad_start_requests_are_refused(rig, fields, words):
 
 
 def test_fixed_rate_integrates_the_latest_twist_on_the_wall_clock(rig):
+    """One tick per period of the node's clock: each integrates the latest twist for one period. The
+    pace, from the stamps: measurement 0 is stamped at the start and measurement k >= 1 at the
+    (k+1)-th tick after it; an rcl timer's next tick is due a whole period after the one before and
+    never before the moment it last ran, so measurement k is stamped at least (k - 1) periods after
+    measurement 0, on any machine."""
     rate = 50.0
     r = rig(lockstep=False, rate_hz=rate)
     twist = np.array([0.01, -0.02, 0.05, 0.1, 0.0, -0.2])
@@ -258,12 +264,12 @@ def test_fixed_rate_integrates_the_latest_twist_on_the_wall_clock(rig):
         n = len(r.got["camera_pose"])
         r.answer(twist, stamp_ns(r.got["camera_pose"][-1].header.stamp))
         r.step.until(lambda: len(r.got["camera_pose"]) > n, what="next frame")
-    r.step.spin_for(0.1)
+    r.step.until(lambda: not r.sim.episode.running, what="the stop at max_iterations")
     poses = [pose_matrix(p) for p in r.got["camera_pose"]]
-    assert len(poses) == 13 and not r.sim.episode.running  # measurements 0..max_iterations, then stop
+    assert len(poses) == 13 and r.sim.episode.stop_reason == "max_iterations"  # measurements 0..max_iterations
     step = se3_exp(twist / rate)
     for a, b in zip(poses[1:], poses[2:]):
         np.testing.assert_allclose(b, a @ step, atol=1e-12)
     stamps = np.array([stamp_ns(p.header.stamp) for p in r.got["camera_pose"]])
     assert np.all(np.diff(stamps) > 0)
-    assert np.median(np.diff(stamps)) / 1e9 == pytest.approx(1 / rate, rel=0.3)
+    assert np.all(stamps[1:] - stamps[0] >= np.arange(12) * period_ns(rate))

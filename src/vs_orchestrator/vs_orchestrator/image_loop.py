@@ -79,13 +79,14 @@ class ImageEpisode:
 @dataclass
 class ImageEpisodeResult:
     """The episode's metrics row (vs_core.engine.METRICS, halt_reason) and what it went through:
-    poses (K+1, 4, 4), features_true and features_measured (K+1, N, 2) [px], detector statuses,
-    wall time [s] from start to halt."""
+    poses (K+1, 4, 4), features_true and features_measured (K+1, N, 2) [px], the simulator's stamps
+    of its measurements (K+1,) [ns], detector statuses, wall time [s] from start to halt."""
 
     row: dict
     poses: np.ndarray
     features_true: np.ndarray
     features_measured: np.ndarray
+    stamps: np.ndarray
     detector_codes: list
     wall_s: float
 
@@ -340,7 +341,8 @@ class _Harness:
         row["halt_reason"] = r.halt_reason
         K = row["iterations"] + 1 if self.lost is None else self.lost
         K = min(K, len(self.measured), len(self.true))
+        stamps = np.array([self.true[k][1] for k in range(K)], dtype=np.int64)
         poses = np.array([self.poses[self.true[k][1]] for k in range(K)])
         f_true = np.array([self.true[k][0] for k in range(K)])
         f_meas = np.array([self.measured[k] for k in range(K)])
-        return ImageEpisodeResult(row, poses, f_true, f_meas, self.detector_codes, wall_s)
+        return ImageEpisodeResult(row, poses, f_true, f_meas, stamps, self.detector_codes, wall_s)
