@@ -113,11 +113,11 @@ def test_image_loop_at_a_fixed_rate(ros_domain_id):
     lockstep episode depends on the machine (a twist that misses its tick is applied a tick later),
     so only convergence and the pace are asserted.
 
-    The pace, from the simulator's stamps: measurement 0 is stamped when the episode starts, and
-    measurement k >= 1 at the simulator's (k+1)-th tick after it. An rcl timer's next tick is due a
-    whole period after the one before and never earlier than the moment it last ran, so measurement
-    k is stamped at least (k - 1) periods after measurement 0, however loaded the machine; a loop
-    paced by anything faster (lockstep runs at 50-100 steps/s) is not."""
+    The pace, from the simulator's stamps: measurement 0 is stamped when the episode starts (and sent
+    at the first tick after that), measurement k >= 1 when the (k+1)-th tick runs. An rcl timer's
+    next tick is due a whole period after the one before and never before the moment it last ran, so
+    measurement k is stamped at least (k - 1) periods after measurement 0, however loaded the
+    machine; a loop paced by anything faster (lockstep runs at 50-100 steps/s) is not."""
     rate = 30.0
     result = run_episode(ImageEpisode("ibvs", "t1", 30.0, rate_hz=rate, lockstep=False, max_iterations=200))
     assert result.row["halt_reason"] == "success" and result.row["final_error_true_px"] < 1.0

@@ -251,10 +251,10 @@ def test_bad_start_requests_are_refused(rig, fields, words):
 
 def test_fixed_rate_integrates_the_latest_twist_on_the_wall_clock(rig):
     """One tick per period of the node's clock: each integrates the latest twist for one period. The
-    pace, from the stamps: measurement 0 is stamped at the start and measurement k >= 1 at the
-    (k+1)-th tick after it; an rcl timer's next tick is due a whole period after the one before and
-    never before the moment it last ran, so measurement k is stamped at least (k - 1) periods after
-    measurement 0, on any machine."""
+    pace, from the stamps: measurement 0 is stamped at the start (and sent at the first tick after
+    it), measurement k >= 1 when the (k+1)-th tick runs; an rcl timer's next tick is due a whole
+    period after the one before and never before the moment it last ran, so measurement k is stamped
+    at least (k - 1) periods after measurement 0, on any machine."""
     rate = 50.0
     r = rig(lockstep=False, rate_hz=rate)
     twist = np.array([0.01, -0.02, 0.05, 0.1, 0.0, -0.2])
