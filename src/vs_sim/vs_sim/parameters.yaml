@@ -38,8 +38,9 @@ resend_period_s:
   default: 0.5
   unit: s
   description: >-
-    Lockstep only: republish measurement k when its twist (or progress) has not come after this much
-    wall time (a subscriber discovered late); controllers and the metrics node ignore duplicates.
+    Lockstep only: republish measurement k, every earlier one not judged yet and the last judged one when
+    the twist (or progress) of k has not come after this much wall time (a subscriber discovered late);
+    controllers answer them again from a cache and the metrics node keeps the first copy.
   validation: {gt: 0.0}
 twist_timeout_s:
   type: double
