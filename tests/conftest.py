@@ -1,14 +1,10 @@
 """Session-wide test set-up: the network rule, the test tiers and a private ROS domain per test."""
-import itertools
 import os
 import sys
 
 import pytest
 
 _RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
-# Domains 1..100 are shared out between the pytest-xdist workers; 0 (the default) is never used.
-_DOMAINS = 100
-_domain_counter = itertools.count()
 TIERS = ('unit', 'node', 'system')
 
 
@@ -42,15 +38,18 @@ def pytest_sessionfinish(session, exitstatus):
 
 @pytest.fixture
 def ros_domain_id(monkeypatch):
-    """Return a ROS_DOMAIN_ID in 1..100 that no concurrently running test of the session shares.
+    """Return a ROS_DOMAIN_ID in 1..100 that no other test, test session or graph run on this host holds.
 
-    Each xdist worker owns a contiguous block of domains and tests within a worker run one after
-    another, so a counter within the block suffices. The id is also set in os.environ for the
-    test's duration, so child processes and ``rclpy.init()`` pick it up.
+    The domain is claimed with a lock file (vs_graph.domains) for the test's duration, so concurrent
+    sessions (two checkouts, CI beside a developer) never see each other's nodes. It is also set in
+    os.environ for the test's duration, so child processes and ``rclpy.init()`` pick it up.
     """
-    workers = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
-    worker = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0').removeprefix('gw'))
-    block = _DOMAINS // workers
-    domain = 1 + worker * block + next(_domain_counter) % block
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
-    return domain
+    from vs_graph import domains
+
+    claimed, locks = domains.claim(1, domains.TEST_DOMAINS)
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(claimed[0]))
+    try:
+        yield claimed[0]
+    finally:
+        for fh in locks:
+            fh.close()

@@ -21,7 +21,6 @@ chunks of a sweep in a process pool instead (vs_orchestrator.sweep), one worker 
 from __future__ import annotations
 
 import collections
-import fcntl
 import math
 import os
 import signal
@@ -41,18 +40,14 @@ from vs_core.halt import Halt, HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
 
+from vs_graph import domains
 from vs_graph.runtime import PROFILES_ENV, discovery_profile
 from vs_orchestrator.config import Episode
 
-SAFE_DOMAINS = (*range(215, 233), *range(101, 0, -1))
-"""ROS domains the engine claims, in order: 215-232 first (above the ephemeral port range, never
-used by the test session's domains 1-100), then 101 downward."""
-DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "vs-graph-domains"
 CONTROLLER_NODE = "controller"
 READY_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 5.0
 ABORT_TIMEOUT_S = 10.0
-NOT_READY = (10, 11)  # ControllerStatus.WAITING_FOR_GOAL, WAITING_FOR_CAMERA_INFO
 METRIC_NAMES = ("iterations", "final_error_px", "final_error_true_px", "max_feature_excursion_px",
                 "max_camera_excursion_m", "max_camera_rotation_deg")
 
@@ -64,7 +59,7 @@ class GraphOptions:
     rate_hz: lockstep rate (a power of two makes the graph reproduce the batch engine bit for bit);
     bag_dir: where the metrics node writes the episodes' bags (None: no bags); log_dir: the nodes'
     output, one file per process (None: a temporary directory, removed when nothing went wrong);
-    domains: ROS_DOMAIN_ID of each worker (None: claimed from SAFE_DOMAINS); episode_timeout_s: wall
+    domains: ROS_DOMAIN_ID of each worker (None: claimed from domains.GRAPH_DOMAINS); episode_timeout_s: wall
     time of an episode before its nodes count as hung (None: 30 s + 50 ms per allowed iteration);
     max_deaths: consecutive node deaths after which a worker gives up (its remaining episodes are
     reported node_died without running);
@@ -174,28 +169,16 @@ def stop_all(procs: Sequence[NodeProcess], timeout: float = STOP_TIMEOUT_S) -> N
 
 
 def claim_domains(n: int, explicit: Sequence[int] | None = None) -> tuple[list[int], list]:
-    """``n`` ROS domains: the explicit ones, or free ones of SAFE_DOMAINS held by a lock file each
-    (released when the returned file objects are closed, or when this process dies)."""
+    """``n`` ROS domains: the explicit ones, or free ones of vs_graph.domains.GRAPH_DOMAINS held by a lock
+    file each (released when the returned file objects are closed, or when this process dies)."""
     if explicit is not None:
         if len(explicit) < n:
             raise GraphError(f"{n} workers need {n} ROS domains, got {list(explicit)}")
         return list(explicit[:n]), []
-    DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    domains, locks = [], []
-    for domain in SAFE_DOMAINS:
-        fh = open(DOMAIN_LOCK_DIR / f"{domain}.lock", "w")
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.close()
-            continue
-        domains.append(domain)
-        locks.append(fh)
-        if len(domains) == n:
-            return domains, locks
-    for fh in locks:
-        fh.close()
-    raise GraphError(f"no {n} free ROS domains among {len(SAFE_DOMAINS)} (other graph runs hold them)")
+    try:
+        return domains.claim(n, domains.GRAPH_DOMAINS)
+    except domains.DomainsBusy as exc:
+        raise GraphError(str(exc)) from None
 
 
 # --- one worker -------------------------------------------------------------------------------------
@@ -341,7 +324,10 @@ class _Worker:
             self.executor.spin_once(timeout_sec=0.02)
 
     def _controller_ready(self) -> bool:
-        return bool(self.statuses) and self.statuses[-1].code not in NOT_READY
+        from vs_interfaces.msg import ControllerStatus
+
+        waiting = (ControllerStatus.WAITING_FOR_GOAL, ControllerStatus.WAITING_FOR_CAMERA_INFO)
+        return bool(self.statuses) and self.statuses[-1].code not in waiting
 
     def _wait_ready(self) -> None:
         self._spin_until(lambda: self.start_client.service_is_ready() and self.abort_client.service_is_ready()
