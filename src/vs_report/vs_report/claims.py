@@ -2,8 +2,9 @@
 
 Each claim is a function of the cell table (``tables.cell_table``) that returns *checks*: a
 condition of the claim, in words, the figure measured for it, and whether it holds (None when the
-results needed were not run). The verdict follows from the checks: ``reproduced`` if every check
-that ran holds, ``not reproduced`` if none does, ``partly`` otherwise, ``not run`` if no check ran.
+grid did not run the cells it needs). The verdict follows from the checks: ``reproduced`` if every
+check that ran holds, ``not reproduced`` if none does, ``partly`` otherwise, ``not run`` if no check
+ran. A cell table without a column a claim reads is broken, not incomplete: ``MissingMetric``.
 
 How the claims are read is stated once, in ``READING`` (printed in the report).
 """
@@ -18,7 +19,7 @@ import pandas as pd
 
 from vs_core.engine import METRICS
 
-from vs_report.tables import LABELS
+from vs_report.tables import CELL_KEYS, LABELS
 
 FAIL_PX = 10.0
 """Remaining error [px] above which a cell counts as failed (ten times the success threshold)."""
@@ -56,6 +57,10 @@ CHOICES = {
 
 class Missing(LookupError):
     """The results a check needs were not run (method, task, depth mode, noise level or value)."""
+
+
+class MissingMetric(ValueError):
+    """The cell table has no column for a metric (or halt rate) a claim reads."""
 
 
 @dataclass(frozen=True)
@@ -103,15 +108,20 @@ class Data:
     """Cell-table access for the claims: curves and surfaces of one (method, task, depth mode)."""
 
     def __init__(self, cells: pd.DataFrame):
+        missing = [k for k in CELL_KEYS if k not in cells.columns]
+        if missing:
+            raise ValueError(f"not a cell table: no column(s) {', '.join(missing)}")
         self.cells = cells
 
     def surface(self, method: str, task: str, metric: str, depth: str = "true", stat: str = "mean") -> pd.DataFrame:
         """Cell statistic, index task value (ascending), columns noise level [px]."""
         c = self.cells
+        col = metric if metric.startswith("rate_") or metric == "count" else f"{metric}_{stat}"
+        if col not in c.columns:
+            raise MissingMetric(f"the cell table has no column {col!r} (metric {metric!r})")
         sel = c[(c["method"] == method) & (c["task"] == task) & (c["depth_mode"] == depth)]
         if sel.empty:
             raise Missing(f"no {method} {task} results with {depth} depth")
-        col = metric if metric.startswith("rate_") or metric == "count" else f"{metric}_{stat}"
         return sel.pivot(index="value", columns="noise_px", values=col).sort_index().sort_index(axis=1)
 
     def curve(self, method: str, task: str, metric: str, depth: str = "true", noise: float = 0.0) -> pd.Series:
@@ -200,8 +210,29 @@ def claim(id_: str, section: str, statement: str, depends_on: tuple[str, ...], m
 
 
 def evaluate(cells: pd.DataFrame, claims: list[Claim] | None = None) -> list[Finding]:
+    """The findings of ``claims`` (default: all of section 7) on the cell table ``cells``.
+
+    Raises ``MissingMetric`` naming the claim and the column when ``cells`` lacks a column a claim reads.
+    """
     d = Data(cells)
-    return [Finding(c, tuple(c.evaluate(d))) for c in (CLAIMS if claims is None else claims)]
+    found = []
+    for c in CLAIMS if claims is None else claims:
+        try:
+            found.append(Finding(c, tuple(c.evaluate(d))))
+        except MissingMetric as exc:
+            raise MissingMetric(f"claim {c.id}: {exc}") from None
+    return found
+
+
+def failing(findings: list[Finding]) -> list[Finding]:
+    """The findings that are ``partly`` or ``not reproduced``: what the ablations rerun."""
+    return [f for f in findings if f.verdict in ("partly", "not reproduced")]
+
+
+def failing_cells(findings: list[Finding], methods, tasks) -> list[tuple[str, str]]:
+    """(method, task) cells of the ``failing`` claims, in grid order (``methods``, then ``tasks``)."""
+    wanted = {(m, f.claim.task) for f in failing(findings) for m in f.claim.methods}
+    return [(m, t) for m in methods for t in tasks if (m, t) in wanted]
 
 
 # --- shared check builders ----------------------------------------------------------------------
