@@ -96,6 +96,8 @@ def test_sweep_writes_results_config_and_versions(tmp_path, capsys):
     assert yaml.safe_load((out / "config.yaml").read_text())["trials"] == 2
     assert "numpy" in json.loads((out / "versions.json").read_text())
     assert "success" in stdout
+    # --no-report stores what the report needs (the example trajectories), and writes no report.
+    assert (out / "trajectories").is_dir() and not (out / "report.md").exists()
     # A row reproduces through `episode` with its seed and trial.
     r = next(r for r in rows if r["noise_px"] == "0.4" and r["trial"] == "1")
     _, ep, _ = run_cli(capsys, "episode", "--method", r["method"], "--task", r["task"], "--value", r["value"],

@@ -1,18 +1,22 @@
-"""Resumable sweeps: chunking, the results store, resume after a kill, process pool and Dask agree."""
+"""Resumable sweeps: chunking, the results store, resume after a kill, process pool and Dask agree; what the
+sweep stores for the report (example trajectories, ablations)."""
 
 import signal
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
 
-from vs_core.engine import RESULT_COLUMNS
+from vs_core import tasks
+from vs_core.engine import RESULT_COLUMNS, METRICS
+from vs_core.halt import mean_point_error
 from vs_orchestrator import batch, sweep
-from vs_report import report, tables
 from vs_orchestrator.config import parse
+from vs_report import claims, figures, stored, tables
 
 pytestmark = pytest.mark.system
 
@@ -137,7 +141,7 @@ def test_sweep_killed_by_a_signal_resumes_to_the_uninterrupted_result(tmp_path):
     assert f"{n_episodes - len(stored)} run now" in out and f"{len(stored)} resumed" in out
 
     whole = sweep.run_sweep(cfg, tmp_path / "whole", workers=1, chunk_size=50, progress=False, log=quiet)
-    report.write_tables(tmp_path / "whole", whole.results)
+    tables.write_results(tmp_path / "whole", whole.results)
     for name in ("results.csv", "cells.csv"):
         assert (tmp_path / "cut" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "cut" / "results.parquet"),
@@ -177,3 +181,47 @@ def test_cell_table_counts_and_rates(tmp_path):
     tables.write_table(res, tmp_path, "results")
     back = pd.read_csv(tmp_path / "results.csv", dtype={"depth_mode": str})
     pd.testing.assert_frame_equal(back, pd.read_parquet(tmp_path / "results.parquet"), check_dtype=False)
+
+
+def test_example_trajectories_are_stored_and_reproduce_their_rows(tmp_path):
+    cfg = config()
+    results = sweep.run_sweep(cfg, tmp_path, workers=1, progress=False, log=quiet).results
+    (tmp_path / stored.TRAJECTORIES).mkdir()
+    (tmp_path / stored.TRAJECTORIES / "old.npz").write_bytes(b"")
+    picks = figures.examples(results, cfg.methods, cfg.tasks)
+    assert sweep.record_trajectories(cfg, tmp_path, results) == len(picks) >= 2
+    assert sorted(p.stem for p in (tmp_path / stored.TRAJECTORIES).iterdir()) == \
+        sorted(figures.example_stem(row) for row, _ in picks)  # and the stale file is gone
+    goal = cfg.scene.goal_features
+    for row, _ in picks:
+        tr = stored.Trajectory.read(tmp_path, figures.example_stem(row))
+        assert {k: tr.row[k] for k in (*METRICS, "halt_reason")} == {k: row[k] for k in (*METRICS, "halt_reason")}
+        n = row["iterations"] + 1
+        assert tr.features_true.shape == tr.features_measured.shape == (n, 4, 2) and tr.camera_positions.shape == (n, 3)
+        # The stored paths are those the metrics were measured on.
+        start = tasks.start_pose(row["task"], np.array([row["value"]]), cfg.scene)[0]
+        np.testing.assert_allclose(tr.camera_positions[0], start[:3, 3], rtol=0, atol=1e-12)
+        assert mean_point_error(tr.features_true[-1], goal) == pytest.approx(row["final_error_true_px"], rel=1e-12)
+        assert mean_point_error(tr.features_measured[-1], goal) == pytest.approx(row["final_error_px"], rel=1e-12)
+        assert np.linalg.norm(tr.camera_positions, axis=1).max() == pytest.approx(row["max_camera_excursion_m"],
+                                                                                  rel=1e-12)
+
+
+def test_ablations_rerun_the_cells_of_the_failing_claims_and_resume(tmp_path):
+    cfg = config(ablations={"goal_L": {"interaction": "goal", "trials": 1}})
+    results = sweep.run_sweep(cfg, tmp_path, workers=1, progress=False, log=quiet).results
+    pairs = sweep.run_ablations(cfg, tmp_path, results, workers=1, progress=False, log=quiet)
+    assert pairs == claims.failing_cells(claims.evaluate(tables.cell_table(results)), cfg.methods, cfg.tasks)
+    assert pairs
+    where = tmp_path / stored.ABLATIONS / "goal_L"
+    episodes = [e for e in cfg.ablation("goal_L").episodes() if (e.method, e.task) in pairs]
+    expected = pd.DataFrame(batch.run_episodes(episodes, cfg.base_seed, cfg.scene, cfg.criteria, "goal"),
+                            columns=list(RESULT_COLUMNS))
+    pd.testing.assert_frame_equal(tables.read_results(where), expected, check_dtype=False)
+    info = stored.AblationInfo.read(where)
+    assert info.pairs == tuple(pairs) and info.episodes == len(episodes)
+    assert info.change == "interaction matrix at the goal" and info.description.endswith("1 trials per noisy cell")
+    assert yaml.safe_load((where / stored.CONFIG).read_text())["interaction"] == "goal"
+    # A rerun resumes the stored ablation: nothing runs again.
+    sweep.run_ablations(cfg, tmp_path, results, workers=1, progress=False, log=quiet)
+    assert len(sweep.Store(where).runs()) == 1

@@ -8,6 +8,7 @@ import os
 import platform
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -123,6 +124,13 @@ def _progress(args) -> bool | None:
     return False if args.no_progress else None
 
 
+def _figure_bar(args):
+    """``vs_report.report.build``'s progress bar for the figures."""
+    from vs_orchestrator import sweep
+
+    return lambda total: sweep.progress_bar(total, 0, _progress(args), "figures")
+
+
 def cmd_sweep(args) -> int:
     _check_engine(args.engine)
     from vs_report import report, tables
@@ -141,13 +149,18 @@ def cmd_sweep(args) -> int:
     (out / "config.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     (out / "versions.json").write_text(json.dumps(_versions(), indent=2) + "\n")
     shutil.copyfile(gains.default_gains_path(), out / "gains.yaml")
-    report.write_tables(out, run.results)
+    tables.write_results(out, run.results)
     print(tables.summary_text(run.results))
     print(f"{len(run.results)} episodes -> {out / 'results.parquet'}, {out / 'results.csv'} "
           f"({run.episodes_run} run now in {run.elapsed_s:.1f} s, {run.episodes_resumed} resumed)")
+    sweep.record_trajectories(cfg, out, run.results)
+    if cfg.ablations and not args.no_ablations:
+        start = time.perf_counter()
+        sweep.run_ablations(cfg, out, run.results, workers=args.workers, scheduler=args.scheduler,
+                            progress=_progress(args))
+        print(f"ablations: {len(cfg.ablations)} in {time.perf_counter() - start:.1f} s")
     if not args.no_report:
-        path = report.build(out, workers=args.workers, scheduler=args.scheduler, progress=_progress(args),
-                            run_ablations=not args.no_ablations)
+        path = report.build(out, workers=args.workers, bar=_figure_bar(args))
         print(f"report -> {path}, {path.with_suffix('.html')}")
     return 0
 
@@ -160,8 +173,7 @@ def cmd_report(args) -> int:
     out = Path(args.dir)
     if not (out / "config.yaml").exists():
         raise UsageError(f"{out}: no config.yaml; not a sweep directory (run `vs-orchestrate sweep` first)")
-    path = report.build(out, workers=args.workers, scheduler=args.scheduler, progress=_progress(args),
-                        run_ablations=args.run_ablations)
+    path = report.build(out, workers=args.workers, bar=_figure_bar(args))
     print(f"report -> {path}, {path.with_suffix('.html')}")
     return 0
 
@@ -212,7 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=cmd_episode)
 
-    s = sub.add_parser("sweep", help="run a grid from a YAML config (resumable), then write DIR/report.md")
+    s = sub.add_parser("sweep", help="run a grid from a YAML config (resumable), its example trajectories and "
+                                     "ablations, then write DIR/report.md")
     s.add_argument("--config", required=True)
     s.add_argument("--out", required=True, help="output directory DIR; rerunning into it resumes the sweep")
     s.add_argument("--engine", default="batch", choices=ENGINES)
@@ -220,17 +233,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scheduler", help="Dask scheduler address (tcp://host:port): run the chunks on that cluster")
     s.add_argument("--chunk-size", type=int, help="episodes per unit of work (default: from the grid and workers)")
     s.add_argument("--restart", action="store_true", help="discard results stored in DIR instead of resuming")
-    s.add_argument("--no-report", action="store_true", help="stop after the result tables")
-    s.add_argument("--no-ablations", action="store_true", help="write the report without running ablations")
+    s.add_argument("--no-report", action="store_true",
+                   help="store the results, trajectories and ablations, but write no report (`vs-orchestrate report "
+                        "DIR` writes it)")
+    s.add_argument("--no-ablations", action="store_true", help="do not run (or resume) the config's ablations")
     s.add_argument("--no-progress", action="store_true", help="no progress bars")
     s.set_defaults(func=cmd_sweep)
 
-    r = sub.add_parser("report", help="rebuild DIR/report.md and .html from the results stored in DIR")
+    r = sub.add_parser("report", help="rebuild DIR/report.md and .html from the results stored in DIR (runs nothing)")
     r.add_argument("dir")
     r.add_argument("--workers", type=int, help="processes for rendering figures (default: every core)")
-    r.add_argument("--scheduler", help="Dask scheduler address for --run-ablations")
-    r.add_argument("--run-ablations", action="store_true", help="run (or resume) the config's ablations first")
-    r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_report)
 
     c = sub.add_parser("calibrate", help="calibrate per-DOF gains and write the gains file")

@@ -43,7 +43,7 @@ class Episode:
 
 @dataclass(frozen=True)
 class Ablation:
-    """A variant of a sweep, run by the report on the cells of the claims that do not reproduce:
+    """A variant of a sweep, run by the sweep after its grid on the cells of the claims that do not reproduce:
     the fields that are not None replace the sweep's (``scene`` is the whole scene, overrides applied;
     ``gains="uniform"`` gives each method one gain on all six DOFs, the median of its calibrated ones)."""
 

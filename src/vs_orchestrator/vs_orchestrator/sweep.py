@@ -17,6 +17,10 @@ Results store, under the output directory DIR:
 A rerun reads the ``episode`` column of the parts, runs only the missing episodes, and the
 merge checks that every index is present exactly once: killing a sweep and running it again
 loses and duplicates nothing, and gives the same tables as an uninterrupted run.
+
+After the grid, the sweep stores what the report (``vs_report``, which runs nothing) needs besides
+the tables (``vs_report.stored``): the example episodes' trajectories (``record_trajectories``) and
+the ablations, each a resumable sweep of its own into ``DIR/ablations/<name>/`` (``run_ablations``).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -34,16 +39,20 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+import yaml
+
+from vs_core import gains as gains_mod
 from vs_core.engine import RESULT_COLUMNS
 from vs_orchestrator import batch
 from vs_orchestrator.config import Episode, SweepConfig
+from vs_report import stored
+from vs_report.stored import PARTS, RUNS
 
 if TYPE_CHECKING:
     import pandas as pd
 
-PARTS = "parts"
 PLAN = "plan.json"
-RUNS = "runs.jsonl"
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 MIN_CHUNK, MAX_CHUNK = 2048, 8192
 CHUNKS_PER_WORKER = 4
@@ -134,7 +143,7 @@ def fingerprint(cfg: SweepConfig, episodes: Sequence[Episode], gains_text: str,
     """What makes stored parts valid for a rerun: config, gains, engine, result columns, episode list."""
     h = hashlib.sha256()
     config = cfg.to_dict()
-    config.pop("ablations", None)  # what the report runs afterwards, not part of these results
+    config.pop("ablations", None)  # run afterwards into stores of their own, not part of these results
     h.update(json.dumps({"config": config, "gains": gains_text, "columns": list(RESULT_COLUMNS),
                          "engine": runner_name(runner)}, sort_keys=True).encode())
     for ep in episodes:
@@ -190,7 +199,6 @@ class Store:
 
     def merge(self, n_episodes: int):
         """All rows in episode-list order; every index 0..n-1 exactly once, else ``RuntimeError``."""
-        import numpy as np
         import pandas as pd
 
         frames = [pd.read_parquet(p) for p in self.parts()]
@@ -209,8 +217,7 @@ class Store:
             fh.write(json.dumps(record) + "\n")
 
     def runs(self) -> list[dict]:
-        p = self.dir / RUNS
-        return [json.loads(line) for line in p.read_text().splitlines() if line.strip()] if p.exists() else []
+        return stored.read_runs(self.dir.parent)
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
@@ -329,8 +336,6 @@ def run_sweep(
     runner: what runs a chunk, a top-level function with the signature of ``batch.run_episodes``
     (another engine plugs in here and keeps resume, progress and the results store).
     """
-    from vs_core import gains as gains_mod
-
     out = Path(out)
     episodes = list(cfg.episodes() if episodes is None else episodes)
     if not episodes:
@@ -376,3 +381,73 @@ def run_sweep(
                            "chunk_size": size, "finished": len(done) + n_run == len(episodes),
                            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     return SweepRun(store.merge(len(episodes)), n_run, len(done), elapsed, name)
+
+
+def record_trajectories(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", gains_path: str | None = None) -> int:
+    """Re-simulate with the batch engine, recording, the example episodes of ``results`` (the sweep's table;
+    ``vs_report.figures.examples`` picks them) and store each as ``DIR/trajectories/<episode>.npz``
+    (``vs_report.stored.Trajectory``), replacing those stored before; returns how many."""
+    import shutil
+
+    from vs_report import figures
+
+    where = Path(out) / stored.TRAJECTORIES
+    shutil.rmtree(where, ignore_errors=True)
+    where.mkdir(parents=True)
+    picks = figures.examples(results, cfg.methods, cfg.tasks)
+    for row, _why in picks:
+        ep = Episode(row["method"], row["task"], float(row["value"]), float(row["noise_px"]), row["depth_mode"],
+                     int(row["trial"]))
+        res = batch.run_group([ep], cfg.base_seed, cfg.scene, cfg.criteria, cfg.interaction, gains_path, record=True)
+        rerun = batch.row(ep, cfg.base_seed, res, 0)
+        steps = slice(0, rerun["iterations"] + 1)
+        tr = res.trajectory
+        stored.Trajectory(tr.features_true[steps, 0], tr.features_measured[steps, 0], tr.poses[steps, 0, :3, 3],
+                          rerun).write(out, figures.example_stem(rerun))
+    return len(picks)
+
+
+def write_uniform_gains(out: Path, where: Path, methods) -> str:
+    """``where/gains.yaml``: per method, the median of its calibrated gains (``out/gains.yaml``) on every DOF."""
+    source = Path(out) / "gains.yaml"
+    calibrated = yaml.safe_load((source if source.exists() else gains_mod.default_gains_path()).read_text())
+    table = {m: {d: float(np.median([calibrated[m][k] for k in gains_mod.DOFS])) for d in gains_mod.DOFS}
+             for m in methods}
+    path = where / "gains.yaml"
+    path.write_text("# Uniform gains for an ablation, written by vs_orchestrator.sweep: per method, the median of\n"
+                    "# its six calibrated gains (the sweep's gains.yaml) on every DOF.\n"
+                    + yaml.safe_dump(table, sort_keys=False))
+    return str(path)
+
+
+def run_ablations(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", *, workers: int | None = None,
+                  scheduler: str | None = None, progress: bool | None = None,
+                  log: Callable[[str], None] = print) -> list[tuple[str, str]]:
+    """Run (or resume) every ablation of ``cfg`` into ``out/ablations/<name>/``, a results directory of its
+    own (tables, ``config.yaml``, ``ablation.json``), on the (method, task) cells of the claims that do
+    not fully reproduce on ``results`` (``vs_report.claims.failing_cells``), all their noise levels and
+    depth modes; returns those cells. With none, stored ablations are removed."""
+    from vs_report import claims, tables
+
+    pairs = claims.failing_cells(claims.evaluate(tables.cell_table(results)), cfg.methods, cfg.tasks)
+    for a in cfg.ablations:
+        where = Path(out) / stored.ABLATIONS / a.name
+        if not pairs:
+            shutil.rmtree(where, ignore_errors=True)
+            continue
+        acfg = cfg.ablation(a.name)
+        episodes = [e for e in acfg.episodes() if (e.method, e.task) in pairs]
+        where.mkdir(parents=True, exist_ok=True)
+        gains_path = write_uniform_gains(Path(out), where, acfg.methods) if a.gains == "uniform" else None
+        kw = dict(episodes=episodes, workers=workers, scheduler=scheduler, progress=progress, gains_path=gains_path,
+                  log=log)
+        try:
+            run = run_sweep(acfg, where, **kw)
+        except PlanMismatch:
+            log(f"{where}: the failing claims changed; running this ablation afresh")
+            run = run_sweep(acfg, where, restart=True, **kw)
+        tables.write_results(where, run.results)
+        (where / stored.CONFIG).write_text(yaml.safe_dump(acfg.to_dict(), sort_keys=False))
+        stored.AblationInfo(a.name, a.describe(cfg.scene), a.change(cfg.scene) or a.describe(cfg.scene),
+                            tuple(pairs), len(episodes)).write(where)
+    return pairs

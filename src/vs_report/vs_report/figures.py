@@ -10,7 +10,8 @@ the report can spread them over a process pool; each returns the paths it wrote.
 - Atlas (``atlas/<task>/<method>/<metric>-<depth>.png``): every metric x task x method x depth mode,
   cell means over the task value, one line per noise level, a band of +-1 standard deviation.
 - Trajectories (``trajectories/*.png``): feature paths in the image and the camera path in 3-D of
-  one episode, re-simulated from its seed (the re-run's metrics are checked against the stored row).
+  one episode, as the sweep stored it (re-simulated from its seed; the caption says if the re-run's
+  metrics differ from the stored row).
 """
 
 from __future__ import annotations
@@ -22,8 +23,10 @@ import numpy as np
 import pandas as pd
 
 from vs_core.engine import METRICS
+from vs_core.scene import Scene
 from vs_core.tasks import TASKS
 
+from vs_report.stored import TRAJECTORIES, Trajectory, trajectory_stem
 from vs_report.tables import LABELS, UNITS, metric_label
 
 NAMES = {"ibvs": "IBVS", "2.5d": "2.5D", "kd": "KD", "pcsh": "PC&SH"}
@@ -207,34 +210,24 @@ def render_atlas(task: str, method: str, cells: pd.DataFrame, out: Path) -> list
     return written
 
 
-def trajectory_name(method: str, task: str, value: float, noise: float, depth: str, trial: int) -> str:
-    return f"trajectories/{method}-{task}-{value:g}-n{noise:g}-{depth}-{trial}.png"
-
-
-def render_trajectory(episode, base_seed: int, scene, criteria, interaction: str, gains_path, stored: dict | None,
-                      why: str, out: Path) -> list[Figure]:
-    """Re-simulate ``episode`` with its trajectory and draw its feature and camera paths; the caption
-    says if the re-run's metrics differ from the ``stored`` row."""
-    from vs_orchestrator import batch
-
-    results = batch.run_group([episode], base_seed, scene, criteria, interaction, gains_path, record=True)
-    row = batch.row(episode, base_seed, results, 0)
-    differs = [k for k in (*METRICS, "halt_reason") if stored is not None and row[k] != stored[k]]
+def render_trajectory(trajectory: Trajectory, stored: dict, why: str, scene: Scene, out: Path) -> list[Figure]:
+    """Draw the feature and camera paths of a stored example ``trajectory``; ``stored`` is the episode's row
+    of the results table, and the caption says if the re-simulation's metrics differ from it."""
+    row = trajectory.row
+    differs = [k for k in (*METRICS, "halt_reason") if row[k] != stored[k]]
     if differs:  # e.g. a row of another engine: the batch re-run is drawn, and the caption says so
         why += (" (re-simulated by the batch engine; differs from the stored row in "
                 f"{', '.join(differs)}: {', '.join(f'{stored[k]} stored' for k in differs)})")
-    tr = results.trajectory
+    method, task, noise = row["method"], row["task"], row["noise_px"]
     k_end = row["iterations"]
-    feats = tr.features_true[: k_end + 1, 0]
-    meas = tr.features_measured[: k_end + 1, 0]
-    cams = tr.poses[: k_end + 1, 0, :3, 3]
+    feats, meas, cams = trajectory.features_true, trajectory.features_measured, trajectory.camera_positions
     plt = _plt()
     fig = plt.figure(figsize=(12, 5), dpi=DPI)
     ax = fig.add_subplot(1, 2, 1)
     goal = scene.goal_features
     for i in range(feats.shape[1]):
         line, = ax.plot(feats[:, i, 0], feats[:, i, 1], lw=1.2, label=f"point {i}")
-        if episode.noise_px > 0:
+        if noise > 0:
             ax.plot(meas[:, i, 0], meas[:, i, 1], ".", ms=1.5, color=line.get_color(), alpha=0.4)
         ax.plot(*feats[0, i], "o", color=line.get_color())
         ax.plot(*feats[-1, i], "s", color=line.get_color(), mfc="none")
@@ -257,15 +250,14 @@ def render_trajectory(episode, base_seed: int, scene, criteria, interaction: str
     ax3.set_zlabel("z [m] (goal optical axis)")
     ax3.legend(fontsize=7)
     ax3.set_title("camera path in the goal frame", fontsize=9)
-    unit = TASKS[episode.task].unit
-    title = (f"{NAMES.get(episode.method, episode.method)} - {episode.task} = {episode.value:g} {unit}, noise "
-             f"{episode.noise_px:g} px, depth {episode.depth_mode}, trial {episode.trial}: {row['halt_reason']} after "
+    unit = TASKS[task].unit
+    title = (f"{NAMES.get(method, method)} - {task} = {row['value']:g} {unit}, noise "
+             f"{noise:g} px, depth {row['depth_mode']}, trial {row['trial']}: {row['halt_reason']} after "
              f"{k_end} iterations, error {row['final_error_px']:.3g} px, max translation "
              f"{row['max_camera_excursion_m']:.3g} m")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    rel = trajectory_name(episode.method, episode.task, episode.value, episode.noise_px, episode.depth_mode,
-                          episode.trial)
+    rel = f"{TRAJECTORIES}/{example_stem(row)}.png"
     (out / rel).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out / rel)
     plt.close(fig)
@@ -278,10 +270,16 @@ def render(job: tuple) -> list[Figure]:
     return {"paper": render_paper_figure, "atlas": render_atlas, "trajectory": render_trajectory}[name](*args)
 
 
+def example_stem(row) -> str:
+    """The stored trajectory's and the figure's file name (no suffix) of the episode of result ``row``."""
+    return trajectory_stem(row["method"], row["task"], float(row["value"]), float(row["noise_px"]), row["depth_mode"],
+                           int(row["trial"]))
+
+
 def examples(results: pd.DataFrame, methods, tasks) -> list[tuple[dict, str]]:
     """Episodes worth a trajectory figure, as (stored row, why): IBVS at 170 deg on t1 (noise-free,
     true depth) and, per method and task, the smallest task value whose noise-free true-depth
-    episode does not succeed."""
+    episode does not succeed. The sweep stores their trajectories (``stored.Trajectory``)."""
     picks: list[tuple[dict, str]] = []
     base = results[(results["noise_px"] == 0.0) & (results["depth_mode"] == "true")]
     ibvs170 = base[(base["method"] == "ibvs") & (base["task"] == "t1") & np.isclose(base["value"], 170.0)]

@@ -1,160 +1,128 @@
 """The report of a sweep directory: set-up, section 7's claims judged on our data, ablations, figures.
 
-``build(DIR)`` reads what ``vs-orchestrate sweep`` stored in DIR (``config.yaml``, ``results.parquet``
-or ``results.csv``, ``versions.json``, ``gains.yaml``, ``parts/runs.jsonl``), and writes, all generated:
+``build(DIR)`` is a function of what ``vs-orchestrate sweep`` stored in DIR (``vs_report.stored``:
+``config.yaml``, ``results.parquet`` or ``results.csv``, ``versions.json``, ``gains.yaml``,
+``parts/runs.jsonl``, the example ``trajectories/`` and the ``ablations/<name>/`` results directories)
+and runs nothing: what it needs and DIR does not hold (an older directory, a sweep run with
+``--no-ablations``), it says it lacks. It writes, all generated:
 
 - ``DIR/report.md`` and ``DIR/report.html`` (the same document; the HTML shows the figures);
 - ``DIR/atlas.md`` and ``DIR/atlas.html``, every metric x task x method x depth mode;
 - ``DIR/figures/`` (the PNGs, rebuilt from scratch each time), ``DIR/cells.{parquet,csv}``.
 
-Ablations: the config's ``ablations`` are variants of the sweep (interaction matrix, scene, trials)
-run on the (method, task) cells of the claims that do not fully reproduce, each into
-``DIR/ablations/<name>/`` (a resumable sweep of its own); the report evaluates those claims again
-on each variant's data and says which modelling choice the verdict depends on.
+Ablations are variants of the sweep (interaction matrix, scene, trials) that the sweep ran on the
+(method, task) cells of the claims that do not fully reproduce (``claims.failing_cells``); the report
+evaluates those claims again on each variant's data and says which modelling choice the verdict
+depends on.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
 import os
 import shutil
+import signal
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import yaml
 
-from vs_core import gains as gains_mod
 from vs_core.gains import DOFS
 from vs_core.tasks import TASKS
 
 from vs_report import claims, figures, tables
-from vs_orchestrator import sweep
-from vs_orchestrator.config import Episode, SweepConfig, load
 from vs_report.document import Bullets, Heading, Image, Para, Table, linked_paths, to_html, to_markdown
+from vs_report.stored import ABLATIONS, AblationInfo, SweepSetup, Trajectory, read_runs
 
-REPORT, ATLAS, FIGURES, ABLATIONS = "report", "atlas", "figures", "ablations"
-ABLATION_INFO = "ablation.json"
+REPORT, ATLAS, FIGURES = "report", "atlas", "figures"
 FAILURE_REASONS = ("diverged_retreat", "diverged_depth", "diverged_fov", "singular_jacobian", "homography_failed",
                    "no_valid_decomposition", "node_died", "no_features")
 
 
 @dataclasses.dataclass(frozen=True)
 class AblationResult:
-    name: str
-    description: str
-    change: str
-    pairs: tuple[tuple[str, str], ...]
-    episodes: int
+    info: AblationInfo
     findings: dict[str, claims.Finding]  # claim id -> finding on the variant's data
 
-
-def failing_pairs(cfg: SweepConfig, findings: list[claims.Finding]) -> list[tuple[str, str]]:
-    """(method, task) cells of the claims that are ``partly`` or ``not reproduced``, in grid order."""
-    wanted = {(m, f.claim.task) for f in findings if f.verdict in ("partly", "not reproduced") for m in f.claim.methods}
-    return [(m, t) for m in cfg.methods for t in cfg.tasks if (m, t) in wanted]
+    @property
+    def name(self) -> str:
+        return self.info.name
 
 
-def write_tables(out: Path, results: pd.DataFrame) -> pd.DataFrame:
-    """results.{parquet,csv} and cells.{parquet,csv} of a sweep directory; returns the cell table."""
-    tables.write_table(results, out, tables.RESULTS)
-    cells = tables.cell_table(results)
-    tables.write_table(cells, out, tables.CELLS)
-    return cells
+@dataclasses.dataclass(frozen=True)
+class Ablations:
+    """The stored ablations of a sweep directory and the configured ones it lacks."""
+
+    results: list[AblationResult]
+    missing: list[str]
 
 
-def ablate(out: Path, cfg: SweepConfig, findings: list[claims.Finding], *, workers=None, scheduler=None,
-           progress=None, log: Callable[[str], None] = print) -> None:
-    """Run every ablation of ``cfg`` on the cells of the failing claims into ``out/ablations/<name>``."""
-    pairs = failing_pairs(cfg, findings)
-    for a in cfg.ablations:
-        where = Path(out) / ABLATIONS / a.name
-        if not pairs:
-            shutil.rmtree(where, ignore_errors=True)
+def load_ablations(out: Path, setup: SweepSetup, failing: list[claims.Finding]) -> Ablations:
+    """The stored ablation results of ``out``, with the ``failing`` claims evaluated on each."""
+    found, missing = [], []
+    for name in setup.ablations:
+        where = Path(out) / ABLATIONS / name
+        info = AblationInfo.read(where)
+        if info is None:
+            missing.append(name)
             continue
-        acfg = cfg.ablation(a.name)
-        episodes = [e for e in acfg.episodes() if (e.method, e.task) in pairs]
-        where.mkdir(parents=True, exist_ok=True)
-        gains_path = write_uniform_gains(out, where, acfg.methods) if a.gains == "uniform" else None
-        kw = dict(episodes=episodes, workers=workers, scheduler=scheduler, progress=progress, gains_path=gains_path,
-                  log=log)
-        try:
-            run = sweep.run_sweep(acfg, where, **kw)
-        except sweep.PlanMismatch:
-            log(f"{where}: the failing claims changed; running this ablation afresh")
-            run = sweep.run_sweep(acfg, where, restart=True, **kw)
-        write_tables(where, run.results)
-        (where / "config.yaml").write_text(yaml.safe_dump(acfg.to_dict(), sort_keys=False))
-        info = {"name": a.name, "description": a.describe(cfg.scene),
-                "change": a.change(cfg.scene) or a.describe(cfg.scene), "pairs": [list(p) for p in pairs],
-                "episodes": len(episodes)}
-        (where / ABLATION_INFO).write_text(json.dumps(info, indent=2) + "\n")
+        evaluated = claims.evaluate(tables.cell_table(tables.read_results(where)), [f.claim for f in failing])
+        found.append(AblationResult(info, {f.claim.id: f for f in evaluated}))
+    return Ablations(found, missing)
 
 
-def write_uniform_gains(out: Path, where: Path, methods) -> str:
-    """``where/gains.yaml``: per method, the median of its calibrated gains (``out/gains.yaml``) on every DOF."""
-    source = Path(out) / "gains.yaml"
-    calibrated = yaml.safe_load((source if source.exists() else gains_mod.default_gains_path()).read_text())
-    table = {m: {d: float(np.median([calibrated[m][k] for k in DOFS])) for d in DOFS} for m in methods}
-    path = where / "gains.yaml"
-    path.write_text("# Uniform gains for an ablation, written by vs_report.report: per method, the median of\n"
-                    "# its six calibrated gains (the sweep's gains.yaml) on every DOF.\n"
-                    + yaml.safe_dump(table, sort_keys=False))
-    return str(path)
-
-
-def load_ablations(out: Path, cfg: SweepConfig, failing: list[claims.Finding]) -> list[AblationResult]:
-    """The stored ablation results of ``out``, with the failing claims evaluated on each."""
-    found = []
-    for a in cfg.ablations:
-        where = Path(out) / ABLATIONS / a.name
-        if not (where / ABLATION_INFO).exists():
-            continue
-        info = json.loads((where / ABLATION_INFO).read_text())
-        cells = tables.cell_table(tables.read_results(where))
-        evaluated = claims.evaluate(cells, [f.claim for f in failing])
-        found.append(AblationResult(a.name, info["description"], info["change"],
-                                    tuple(tuple(p) for p in info["pairs"]), info["episodes"],
-                                    {f.claim.id: f for f in evaluated}))
-    return found
-
-
-def _figure_jobs(out: Path, cfg: SweepConfig, cells: pd.DataFrame, results: pd.DataFrame) -> list[tuple]:
+def _figure_jobs(out: Path, setup: SweepSetup, cells: pd.DataFrame, results: pd.DataFrame) -> tuple[list, list]:
+    """The rendering jobs (``figures.render``) and the example episodes whose trajectory is not stored."""
     fig_dir = out / FIGURES
     jobs: list[tuple] = []
     for spec in figures.PAPER_FIGURES:
-        if spec.task in cfg.tasks:
-            jobs.append(("paper", spec, cells[cells["task"] == spec.task], cfg.methods, fig_dir))
-    for t in cfg.tasks:
-        for m in cfg.methods:
+        if spec.task in setup.tasks:
+            jobs.append(("paper", spec, cells[cells["task"] == spec.task], setup.methods, fig_dir))
+    for t in setup.tasks:
+        for m in setup.methods:
             sub = cells[(cells["task"] == t) & (cells["method"] == m)]
             if len(sub):
                 jobs.append(("atlas", t, m, sub, fig_dir))
-    gains_path = out / "gains.yaml" if (out / "gains.yaml").exists() else None
-    for row, why in figures.examples(results, cfg.methods, cfg.tasks):
-        ep = Episode(row["method"], row["task"], float(row["value"]), float(row["noise_px"]), row["depth_mode"],
-                     int(row["trial"]))
-        jobs.append(("trajectory", ep, int(row["seed"]), cfg.scene, cfg.criteria, cfg.interaction, gains_path, row, why,
-                     fig_dir))
-    return jobs
+    unstored = []
+    for row, why in figures.examples(results, setup.methods, setup.tasks):
+        stem = figures.example_stem(row)
+        trajectory = Trajectory.read(out, stem)
+        if trajectory is None:
+            unstored.append(stem)
+        else:
+            jobs.append(("trajectory", trajectory, row, why, setup.scene, fig_dir))
+    return jobs, unstored
 
 
-def render_figures(out: Path, jobs: list[tuple], workers: int, progress: bool | None) -> list[list[figures.Figure]]:
-    """Render ``jobs`` (``figures.render``), in order, on a process pool when ``workers`` > 1."""
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: only the parent handles it (and terminates the pool).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def render_figures(out: Path, jobs: list[tuple], workers: int, bar=None) -> list[list[figures.Figure]]:
+    """Render ``jobs`` (``figures.render``), in order, on a process pool of its own when ``workers`` > 1.
+
+    bar: ``bar(total)`` gives a context manager with ``update(n)`` (e.g. a tqdm bar), told of each job done.
+    """
     fig_dir = out / FIGURES
     shutil.rmtree(fig_dir, ignore_errors=True)
     fig_dir.mkdir(parents=True)
-    bar = sweep.progress_bar(len(jobs), 0, progress, "figures")
     done = []
-    with bar:
-        source = sweep.pool_map(figures.render, jobs, workers, ordered=True) if workers > 1 and len(jobs) > 1 \
-            else map(figures.render, jobs)
-        for figs in source:
+    parallel = workers > 1 and len(jobs) > 1
+    # spawn, not fork: the calling process may have loaded rclpy (the graph engine), and fork after it hangs.
+    pool = multiprocessing.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_ignore_sigint) \
+        if parallel else nullcontext()
+    with pool, (bar(len(jobs)) if bar else nullcontext()) as progress:
+        for figs in (pool.imap(figures.render, jobs) if parallel else map(figures.render, jobs)):
             done.append([dataclasses.replace(f, path=f"{FIGURES}/{f.path}") for f in figs])
-            bar.update(1)
+            if progress is not None:
+                progress.update(1)
     return done
 
 
@@ -164,7 +132,7 @@ def _fmt_values(values) -> str:
     return ", ".join(f"{v:g}" for v in values)
 
 
-def _setup(out: Path, cfg: SweepConfig, results: pd.DataFrame) -> list:
+def _setup(out: Path, cfg: SweepSetup, results: pd.DataFrame) -> list:
     s = cfg.scene
     blocks = [Heading(2, "Set-up"), Heading(3, "Geometry and camera")]
     blocks.append(Table(("quantity", "value"), (
@@ -210,7 +178,7 @@ def _setup(out: Path, cfg: SweepConfig, results: pd.DataFrame) -> list:
     if versions.exists():
         v = json.loads(versions.read_text())
         blocks += [Heading(3, "Versions"), Table(("component", "version"), tuple((k, str(x)) for k, x in v.items()))]
-    runs = sweep.Store(out).runs()
+    runs = read_runs(out)
     if runs:
         blocks += [Heading(3, "Runs"), Table(("time", "episodes run", "wall time [s]", "executor", "chunk size", "finished"),
                                              tuple((r["time"], str(r["episodes_run"]), f"{r['elapsed_s']:.1f}", r["executor"],
@@ -238,11 +206,11 @@ def _why(f: claims.Finding, ablations: list[AblationResult]) -> str:
     held, total = _score(f)
     repro = [a for a, g in ran if g.verdict == "reproduced"]
     if repro:
-        return ("reproduces with " + " and with ".join(a.change for a in repro) +
+        return ("reproduces with " + " and with ".join(a.info.change for a in repro) +
                 ": the verdict depends on that modelling choice")
     closer = [(a, g) for a, g in ran if _score(g)[0] * total > held * _score(g)[1]]
     if closer:
-        return "closer with " + "; ".join(f"{a.change} ({_score(g)[0]} of {_score(g)[1]} checks hold, vs {held} of "
+        return "closer with " + "; ".join(f"{a.info.change} ({_score(g)[0]} of {_score(g)[1]} checks hold, vs {held} of "
                                           f"{total})" for a, g in closer)
     return ("no ablation brings it closer: the difference lies elsewhere (" + ", ".join(f.claim.depends_on) + ")")
 
@@ -265,23 +233,36 @@ def _claims_blocks(findings: list[claims.Finding], ablations: list[AblationResul
     return blocks
 
 
-def _ablation_blocks(cfg: SweepConfig, findings: list[claims.Finding], ablations: list[AblationResult]) -> list:
+def _rerun_hint(out: Path) -> str:
+    return f"`vs-orchestrate sweep --config {out}/config.yaml --out {out}` stores them (resuming the stored grid)"
+
+
+def _ablation_blocks(out: Path, cfg: SweepSetup, findings: list[claims.Finding], stored: Ablations) -> list:
     blocks = [Heading(2, "Ablations")]
-    failing = [f for f in findings if f.verdict in ("partly", "not reproduced")]
+    failing = claims.failing(findings)
     if not cfg.ablations:
         return blocks + [Para("The config defines no ablations.")]
     if not failing:
         return blocks + [Para("Every claim that ran reproduces: no ablation was needed.")]
+    ablations = stored.results
     if not ablations:
-        return blocks + [Para("Not run yet: `vs-orchestrate report DIR --run-ablations` (or the sweep) runs them.")]
-    pairs = ablations[0].pairs
+        return blocks + [Para("Not stored in this directory (a sweep run with `--no-ablations`, or from before the "
+                              f"sweep ran them): {_rerun_hint(out)}.")]
+    pairs = ablations[0].info.pairs
     blocks.append(Para("The same cells as the claims that do not fully reproduce (" +
                        ", ".join(f"{figures.NAMES.get(m, m)} {t}" for m, t in pairs) +
                        "), all noise levels and depth modes, run again with one modelling choice changed; "
                        "the gains stay those of the main sweep unless the change is the gains."))
+    now = tuple(claims.failing_cells(findings, cfg.methods, cfg.tasks))
+    stale = [a.name for a in ablations if a.info.pairs != now]
+    if stale:
+        blocks.append(Para(f"**Stale:** {', '.join(stale)} ran on other cells than those of the claims that fail "
+                           f"now; {_rerun_hint(out)}."))
+    if stored.missing:
+        blocks.append(Para(f"**Not stored:** {', '.join(stored.missing)}; {_rerun_hint(out)}."))
     blocks.append(Table(("ablation", "change", "episodes", "data"), tuple(
-        (a.name, a.description, str(a.episodes), f"[{ABLATIONS}/{a.name}/cells.csv]({ABLATIONS}/{a.name}/cells.csv)")
-        for a in ablations)))
+        (a.name, a.info.description, str(a.info.episodes),
+         f"[{ABLATIONS}/{a.name}/cells.csv]({ABLATIONS}/{a.name}/cells.csv)") for a in ablations)))
     rows = tuple((f.claim.id, f.verdict, *(a.findings[f.claim.id].verdict if f.claim.id in a.findings else "-"
                                            for a in ablations), _why(f, ablations)) for f in failing)
     blocks.append(Table(("claim", "main", *(a.name for a in ablations), "what the ablations say"), rows))
@@ -330,7 +311,8 @@ def _data_links(out: Path) -> list:
     return [Heading(2, "Data"), Bullets(tuple(f"[{n}]({n})" for n in names if (out / n).exists()))]
 
 
-def compose(out: Path, cfg: SweepConfig, results: pd.DataFrame, findings, ablations, rendered) -> tuple[list, list]:
+def compose(out: Path, cfg: SweepSetup, results: pd.DataFrame, findings, stored: Ablations, rendered,
+            unstored: list[str]) -> tuple[list, list]:
     """The report's and the atlas's blocks."""
     paper = [f for figs, job in rendered for f in figs if job[0] == "paper"]
     atlas = [(job, figs) for figs, job in rendered if job[0] == "atlas"]
@@ -341,8 +323,8 @@ def compose(out: Path, cfg: SweepConfig, results: pd.DataFrame, findings, ablati
                  f"section 7, held against our data. Generated {stamp} by `vs-orchestrate report` from the results "
                  f"in this directory; do not edit, rebuild with `vs-orchestrate report {out}`. "
                  "Also as [report.html](report.html).")]
-    blocks = head + _setup(out, cfg, results) + _claims_blocks(findings, ablations)
-    blocks += _ablation_blocks(cfg, findings, ablations) + _overview(results)
+    blocks = head + _setup(out, cfg, results) + _claims_blocks(findings, stored.results)
+    blocks += _ablation_blocks(out, cfg, findings, stored) + _overview(results)
     blocks += [Heading(2, "Figures of the paper"),
                Para("Regenerated from our cell means. Surfaces: true depth, one panel per method; pixel errors as "
                     "log10. Depth-mode plots: noise-free.")]
@@ -351,12 +333,16 @@ def compose(out: Path, cfg: SweepConfig, results: pd.DataFrame, findings, ablati
                Para("Re-simulated by the batch engine from the stored seeds (a caption says so if the re-run's "
                     "metrics differ from the stored row): IBVS at 170 deg on t1 and, per method and task, the first "
                     "noise-free episode with true depth that does not succeed.")]
-    blocks += [Image(f.path, f.caption) for f in trajectories] or [Para("No example episodes in this grid.")]
+    if unstored:
+        blocks.append(Para(f"**Not stored:** the trajectories of {', '.join(unstored)} (this directory has no "
+                           f"trajectories/ for them); {_rerun_hint(out)}."))
+    blocks += [Image(f.path, f.caption) for f in trajectories] or ([] if unstored else
+                                                                   [Para("No example episodes in this grid.")])
     n_atlas = sum(len(figs) for _, figs in atlas)
     blocks += [Heading(2, "Atlas"),
                Para(f"Every metric x task x method x depth mode, {n_atlas} figures: [atlas.html](atlas.html) "
                     "([atlas.md](atlas.md)).")]
-    blocks += _details(findings, ablations) + _data_links(out)
+    blocks += _details(findings, stored.results) + _data_links(out)
 
     atlas_blocks = [Heading(1, f"Atlas: {cfg.name}"),
                     Para("Cell means over the task value, one line per noise level, +-1 standard deviation shaded. "
@@ -374,30 +360,26 @@ def _write(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
-def build(out: Path | str, *, workers: int | None = None, scheduler: str | None = None, progress: bool | None = None,
-          run_ablations: bool = False, log: Callable[[str], None] = print) -> Path:
+def build(out: Path | str, *, workers: int | None = None, bar=None, log: Callable[[str], None] = print) -> Path:
     """Write the report of the sweep directory ``out`` (module docstring); returns report.md's path.
 
-    run_ablations: run (or resume) the config's ablations first; otherwise use those stored.
+    workers: processes rendering the figures (default ``os.cpu_count()``; 1 renders in this process);
+    bar: a progress bar for the figures (``render_figures``).
     """
     out = Path(out)
-    cfg = load(out / "config.yaml")
+    cfg = SweepSetup.read(out)
     workers = int(workers or os.cpu_count() or 1)
     results = tables.read_results(out)
     cells = tables.cell_table(results)
     tables.write_table(cells, out, tables.CELLS)
     findings = claims.evaluate(cells)
-    if run_ablations and cfg.ablations:
-        start = time.perf_counter()
-        ablate(out, cfg, findings, workers=workers, scheduler=scheduler, progress=progress, log=log)
-        log(f"ablations: {len(cfg.ablations)} in {time.perf_counter() - start:.1f} s")
-    failing = [f for f in findings if f.verdict in ("partly", "not reproduced")]
-    ablations = load_ablations(out, cfg, failing) if failing else []
+    failing = claims.failing(findings)
+    stored = load_ablations(out, cfg, failing) if failing else Ablations([], [])
     start = time.perf_counter()
-    jobs = _figure_jobs(out, cfg, cells, results)
-    rendered = list(zip(render_figures(out, jobs, workers, progress), jobs))
+    jobs, unstored = _figure_jobs(out, cfg, cells, results)
+    rendered = list(zip(render_figures(out, jobs, workers, bar), jobs))
     log(f"figures: {sum(len(f) for f, _ in rendered)} in {time.perf_counter() - start:.1f} s")
-    blocks, atlas_blocks = compose(out, cfg, results, findings, ablations, rendered)
+    blocks, atlas_blocks = compose(out, cfg, results, findings, stored, rendered, unstored)
     md = to_markdown(blocks)
     _write(out / f"{REPORT}.md", md)
     _write(out / f"{REPORT}.html", to_html(blocks, f"Reproduction report: {cfg.name}"))

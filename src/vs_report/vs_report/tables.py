@@ -79,6 +79,15 @@ def write_table(df: pd.DataFrame, out: Path, stem: str) -> list[Path]:
     return paths
 
 
+def write_results(out: Path, results: pd.DataFrame) -> pd.DataFrame:
+    """``out/results.{parquet,csv}`` and ``out/cells.{parquet,csv}`` of the per-episode table ``results``;
+    returns the cell table."""
+    write_table(results, out, RESULTS)
+    cells = cell_table(results)
+    write_table(cells, out, CELLS)
+    return cells
+
+
 def read_results(out: Path) -> pd.DataFrame:
     """The per-episode table of a sweep directory: ``results.parquet``, else ``results.csv`` (what the
     node-graph engine writes)."""

@@ -1,0 +1,140 @@
+"""A results directory as ``vs-orchestrate sweep`` stores it and the report reads it (data only).
+
+Under DIR:
+
+- ``config.yaml``: the sweep's config (``SweepSetup`` is what the report reads of it);
+- ``results.{parquet,csv}``, ``cells.{parquet,csv}``: ``vs_report.tables``;
+- ``parts/runs.jsonl``: one JSON line per sweep invocation (episodes run, wall time, executor);
+- ``trajectories/<episode>.npz``: the example episodes' recorded paths (``Trajectory``);
+- ``ablations/<name>/``: a results directory per ablation, with ``ablation.json`` (``AblationInfo``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from vs_core.halt import HaltCriteria
+from vs_core.scene import Scene
+
+CONFIG = "config.yaml"
+PARTS, RUNS = "parts", "runs.jsonl"
+TRAJECTORIES = "trajectories"
+ABLATIONS, ABLATION_INFO = "ablations", "ablation.json"
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSetup:
+    """What the report reads of a sweep's ``config.yaml`` (``vs_orchestrator.config.SweepConfig.to_dict``)."""
+
+    name: str
+    methods: tuple[str, ...]
+    tasks: dict[str, tuple[float, ...]]
+    noise_px: tuple[float, ...]
+    depth_modes: tuple[str, ...]
+    trials: int
+    base_seed: int
+    interaction: str
+    max_iterations: int
+    scene: Scene
+    ablations: tuple[str, ...]  # names, in config order
+
+    @property
+    def criteria(self) -> HaltCriteria:
+        return HaltCriteria(max_iterations=self.max_iterations)
+
+    @classmethod
+    def read(cls, out: Path | str) -> "SweepSetup":
+        path = Path(out) / CONFIG
+        raw = yaml.safe_load(path.read_text())
+        try:
+            return cls(name=str(raw["name"]), methods=tuple(raw["methods"]),
+                       tasks={t: tuple(float(v) for v in vs) for t, vs in raw["tasks"].items()},
+                       noise_px=tuple(float(n) for n in raw["noise_px"]), depth_modes=tuple(raw["depth_modes"]),
+                       trials=int(raw["trials"]), base_seed=int(raw["base_seed"]), interaction=raw["interaction"],
+                       max_iterations=int(raw["max_iterations"]), scene=Scene(**raw["scene"]),
+                       ablations=tuple(raw.get("ablations") or ()))
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"{path}: not a config written by `vs-orchestrate sweep` ({exc!r} missing or malformed)") \
+                from None
+
+
+def read_runs(out: Path | str) -> list[dict]:
+    """The lines of ``DIR/parts/runs.jsonl``, oldest first ([] when the log is missing)."""
+    p = Path(out) / PARTS / RUNS
+    return [json.loads(line) for line in p.read_text().splitlines() if line.strip()] if p.exists() else []
+
+
+def trajectory_stem(method: str, task: str, value: float, noise_px: float, depth_mode: str, trial: int) -> str:
+    """The file name (without suffix) of an episode's stored trajectory and of its figure."""
+    return f"{method}-{task}-{value:g}-n{noise_px:g}-{depth_mode}-{trial}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """One example episode as the batch engine re-simulated it, from measurement 0 to its halt (K+1 steps).
+
+    features_true, features_measured (K+1, N, 2) [px, from the principal point]; camera_positions (K+1, 3)
+    [m], the camera centre in the goal frame; row the re-simulation's result row (``RESULT_COLUMNS``).
+    """
+
+    features_true: np.ndarray
+    features_measured: np.ndarray
+    camera_positions: np.ndarray
+    row: dict
+
+    def write(self, out: Path | str, stem: str) -> Path:
+        """``DIR/trajectories/<stem>.npz``, written atomically."""
+        path = Path(out) / TRAJECTORIES / f"{stem}.npz"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        buf = io.BytesIO()
+        np.savez(buf, features_true=self.features_true, features_measured=self.features_measured,
+                 camera_positions=self.camera_positions, row=np.array(json.dumps(self.row)))
+        _atomic_write_bytes(path, buf.getvalue())
+        return path
+
+    @classmethod
+    def read(cls, out: Path | str, stem: str) -> "Trajectory | None":
+        """The stored trajectory ``stem`` of DIR, None when it is not stored."""
+        path = Path(out) / TRAJECTORIES / f"{stem}.npz"
+        if not path.exists():
+            return None
+        with np.load(path, allow_pickle=False) as z:
+            return cls(z["features_true"], z["features_measured"], z["camera_positions"], json.loads(str(z["row"])))
+
+
+@dataclasses.dataclass(frozen=True)
+class AblationInfo:
+    """``DIR/ablations/<name>/ablation.json``: what an ablation changed and which cells it reran."""
+
+    name: str
+    description: str  # the change and the trials, in words
+    change: str  # the modelling choice it changes, in words
+    pairs: tuple[tuple[str, str], ...]  # (method, task) cells, in grid order
+    episodes: int
+
+    def write(self, where: Path | str) -> None:
+        d = dataclasses.asdict(self)
+        d["pairs"] = [list(p) for p in self.pairs]
+        _atomic_write_bytes(Path(where) / ABLATION_INFO, (json.dumps(d, indent=2) + "\n").encode())
+
+    @classmethod
+    def read(cls, where: Path | str) -> "AblationInfo | None":
+        """The info of the ablation directory ``where``, None when it holds none (not run)."""
+        path = Path(where) / ABLATION_INFO
+        if not path.exists():
+            return None
+        d = json.loads(path.read_text())
+        return cls(d["name"], d["description"], d["change"], tuple(tuple(p) for p in d["pairs"]), int(d["episodes"]))
