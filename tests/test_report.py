@@ -14,14 +14,13 @@ import pytest
 import yaml
 
 from vs_core.engine import METRICS
-from vs_report import claims, document, figures, stored
+from vs_report import claims, document, figures, report, stored
 
 ROOT = Path(__file__).resolve().parents[1]
 # What vs_report may import besides the standard library and itself (the package layout rule).
 REPORT_IMPORTS = {"vs_core", "numpy", "pandas", "matplotlib", "yaml"}
 # What the report writes at the top of a sweep directory, besides figures/.
 REPORT_WRITES = {"report.md", "report.html", "atlas.md", "atlas.html", "cells.parquet", "cells.csv"}
-FIGURES = "figures"
 
 GRID = {
     "name": "tiny",
@@ -97,7 +96,7 @@ def test_report_links_only_files_that_exist(built):
     html = (built / "report.html").read_text()
     assert all(f'src="{p}"' in html for p in images)  # the HTML shows every figure of the Markdown
     assert "differs from the stored row" not in md  # the re-simulated trajectories match the sweep's rows
-    stems = {figures.example_stem(row) for row, _ in figures.examples(pd.read_parquet(built / "results.parquet"),
+    stems = {stored.trajectory_stem(row) for row, _ in figures.examples(pd.read_parquet(built / "results.parquet"),
                                                                       GRID["methods"], GRID["tasks"])}
     assert {p.stem for p in (built / stored.TRAJECTORIES).glob("*.npz")} == stems
     assert {Path(p).stem for p in images if "trajectories/" in p} == stems
@@ -150,7 +149,7 @@ def test_ablation_ran_on_the_failing_claims_cells(built):
 @pytest.mark.system
 def test_report_command_rebuilds_the_same_report_from_the_stored_results_alone(built):
     def stored_files():
-        return {p: p.read_bytes() for p in built.rglob("*") if p.is_file() and FIGURES not in p.relative_to(built).parts
+        return {p: p.read_bytes() for p in built.rglob("*") if p.is_file() and report.FIGURES not in p.relative_to(built).parts
                 and not (p.parent == built and p.name in REPORT_WRITES)}
     before, data = (built / "report.md").read_text(), stored_files()
     (built / "report.md").unlink()

@@ -191,10 +191,10 @@ def test_example_trajectories_are_stored_and_reproduce_their_rows(tmp_path):
     picks = figures.examples(results, cfg.methods, cfg.tasks)
     assert sweep.record_trajectories(cfg, tmp_path, results) == len(picks) >= 2
     assert sorted(p.stem for p in (tmp_path / stored.TRAJECTORIES).iterdir()) == \
-        sorted(figures.example_stem(row) for row, _ in picks)  # and the stale file is gone
+        sorted(stored.trajectory_stem(row) for row, _ in picks)  # and the stale file is gone
     goal = cfg.scene.goal_features
     for row, _ in picks:
-        tr = stored.Trajectory.read(tmp_path, figures.example_stem(row))
+        tr = stored.Trajectory.read(tmp_path, stored.trajectory_stem(row))
         assert {k: tr.row[k] for k in (*METRICS, "halt_reason")} == {k: row[k] for k in (*METRICS, "halt_reason")}
         n = row["iterations"] + 1
         assert tr.features_true.shape == tr.features_measured.shape == (n, 4, 2) and tr.camera_positions.shape == (n, 3)

@@ -387,8 +387,6 @@ def record_trajectories(cfg: SweepConfig, out: Path | str, results: "pd.DataFram
     """Re-simulate with the batch engine, recording, the example episodes of ``results`` (the sweep's table;
     ``vs_report.figures.examples`` picks them) and store each as ``DIR/trajectories/<episode>.npz``
     (``vs_report.stored.Trajectory``), replacing those stored before; returns how many."""
-    import shutil
-
     from vs_report import figures
 
     where = Path(out) / stored.TRAJECTORIES
@@ -403,7 +401,7 @@ def record_trajectories(cfg: SweepConfig, out: Path | str, results: "pd.DataFram
         steps = slice(0, rerun["iterations"] + 1)
         tr = res.trajectory
         stored.Trajectory(tr.features_true[steps, 0], tr.features_measured[steps, 0], tr.poses[steps, 0, :3, 3],
-                          rerun).write(out, figures.example_stem(rerun))
+                          rerun).write(out, stored.trajectory_stem(rerun))
     return len(picks)
 
 

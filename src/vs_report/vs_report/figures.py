@@ -257,7 +257,7 @@ def render_trajectory(trajectory: Trajectory, stored: dict, why: str, scene: Sce
              f"{row['max_camera_excursion_m']:.3g} m")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    rel = f"{TRAJECTORIES}/{example_stem(row)}.png"
+    rel = f"{TRAJECTORIES}/{trajectory_stem(row)}.png"
     (out / rel).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out / rel)
     plt.close(fig)
@@ -268,12 +268,6 @@ def render(job: tuple) -> list[Figure]:
     """Run one rendering job ``(function name, args...)``; top-level for process pools."""
     name, *args = job
     return {"paper": render_paper_figure, "atlas": render_atlas, "trajectory": render_trajectory}[name](*args)
-
-
-def example_stem(row) -> str:
-    """The stored trajectory's and the figure's file name (no suffix) of the episode of result ``row``."""
-    return trajectory_stem(row["method"], row["task"], float(row["value"]), float(row["noise_px"]), row["depth_mode"],
-                           int(row["trial"]))
 
 
 def examples(results: pd.DataFrame, methods, tasks) -> list[tuple[dict, str]]:

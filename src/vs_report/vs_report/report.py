@@ -38,7 +38,7 @@ from vs_core.tasks import TASKS
 
 from vs_report import claims, figures, tables
 from vs_report.document import Bullets, Heading, Image, Para, Table, linked_paths, to_html, to_markdown
-from vs_report.stored import ABLATIONS, AblationInfo, SweepSetup, Trajectory, read_runs
+from vs_report.stored import ABLATIONS, AblationInfo, SweepSetup, Trajectory, read_runs, trajectory_stem
 
 REPORT, ATLAS, FIGURES = "report", "atlas", "figures"
 FAILURE_REASONS = ("diverged_retreat", "diverged_depth", "diverged_fov", "singular_jacobian", "homography_failed",
@@ -91,7 +91,7 @@ def _figure_jobs(out: Path, setup: SweepSetup, cells: pd.DataFrame, results: pd.
                 jobs.append(("atlas", t, m, sub, fig_dir))
     unstored = []
     for row, why in figures.examples(results, setup.methods, setup.tasks):
-        stem = figures.example_stem(row)
+        stem = trajectory_stem(row)
         trajectory = Trajectory.read(out, stem)
         if trajectory is None:
             unstored.append(stem)

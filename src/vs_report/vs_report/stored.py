@@ -77,9 +77,10 @@ def read_runs(out: Path | str) -> list[dict]:
     return [json.loads(line) for line in p.read_text().splitlines() if line.strip()] if p.exists() else []
 
 
-def trajectory_stem(method: str, task: str, value: float, noise_px: float, depth_mode: str, trial: int) -> str:
-    """The file name (without suffix) of an episode's stored trajectory and of its figure."""
-    return f"{method}-{task}-{value:g}-n{noise_px:g}-{depth_mode}-{trial}"
+def trajectory_stem(row) -> str:
+    """The file name (without suffix) of the stored trajectory, and of the figure, of the episode of result ``row``."""
+    return (f"{row['method']}-{row['task']}-{float(row['value']):g}-n{float(row['noise_px']):g}-{row['depth_mode']}-"
+            f"{int(row['trial'])}")
 
 
 @dataclasses.dataclass(frozen=True)
