@@ -308,6 +308,25 @@ def test_stop_service_and_max_iterations(rig):
     assert not r.sim.episode.running
 
 
+def test_a_repeated_start_request_is_answered_without_starting_the_episode_again(rig):
+    """A client that lost the reply retries the same request: the episode runs once, from where it is."""
+    r = rig(lockstep=True)
+    assert r.start_episode().accepted
+    r.wait_measurements(1)
+    r.answer(np.zeros(6), stamp_ns(r.got["features"][0].header.stamp))
+    r.progress(0, 0)
+    r.wait_measurements(2)
+    again = r.start_episode()
+    assert again.accepted and "already started" in again.message
+    r.step.spin_for(0.2)
+    assert r.sim.episode.k == 1 and len(r.got["features"]) == 2
+    r.step.until(lambda: len(r.got["episode"]) >= 1, what="episode info")
+    assert [m.episode for m in r.got["episode"]] == [0]
+    assert r.start_episode(episode=1).accepted  # another request is a new episode
+    r.wait_measurements(3)
+    assert r.sim.episode.info.episode == 1 and r.sim.episode.k == 0
+
+
 @pytest.mark.parametrize("fields, words", [
     ({"task": "t9"}, "unknown task"),
     ({"task": "t3", "value": 95.0}, "outside its range"),

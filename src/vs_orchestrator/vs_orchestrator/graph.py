@@ -46,6 +46,7 @@ from vs_orchestrator.config import Episode
 
 CONTROLLER_NODE = "controller"
 READY_TIMEOUT_S = 60.0
+CALL_RETRY_S = 5.0
 STOP_TIMEOUT_S = 5.0
 ABORT_TIMEOUT_S = 10.0
 METRIC_NAMES = ("iterations", "final_error_px", "final_error_true_px", "max_feature_excursion_px",
@@ -350,14 +351,28 @@ class _Worker:
                                        max_iterations=int(r.criteria.max_iterations), success_px=float(c.success_px),
                                        steady_iterations=int(c.steady_iterations), steady_px=float(c.steady_px),
                                        retreat_m=float(c.retreat_m), fov_px=float(c.fov_px))
-        future = self.start_client.call_async(request)
-        self._spin_until(future.done, READY_TIMEOUT_S, "start_episode")
-        response = future.result()
+        response = self._call(self.start_client, request, "start_episode")
         if not response.accepted:
             raise GraphError(f"episode {index} ({ep}): the simulator refused it: {response.message}")
         self._event("running", index=index)
         self._spin_until(lambda: index in self.results, r.episode_timeout_s, f"result of episode {index}")
         return result_row(ep, r.base_seed, self.results.pop(index))
+
+    def _call(self, client, request, what: str, ignore=()):
+        """The response to ``request``, sent again every CALL_RETRY_S until one comes (the sim answers a
+        repeated StartEpisode without starting it twice): a reply can be lost when the service's response
+        writer had not matched this client yet, although ``service_is_ready()`` said so."""
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while True:
+            future = client.call_async(request)
+            try:
+                self._spin_until(future.done, min(CALL_RETRY_S, max(deadline - time.monotonic(), 0.0)), what, ignore)
+                return future.result()
+            except _Timeout:
+                client.remove_pending_request(future)
+                if time.monotonic() >= deadline:
+                    raise _Timeout(f"{what}: no answer in {READY_TIMEOUT_S:g} s") from None
+                self.run.log(f"graph worker {self.index}: {what}: no answer in {CALL_RETRY_S:g} s, asking again")
 
     def _abort(self, index: int, ep: Episode, dead: list[NodeProcess]) -> dict:
         """The node_died row of episode ``index``: the metrics node's, when it is alive."""

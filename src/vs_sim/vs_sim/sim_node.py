@@ -74,6 +74,8 @@ class SimNode(Node):
         self.metrics_lag = cfg["metrics_lag"] if cfg["wait_for_metrics"] else None
         self.camera = Intrinsics(self.scene.focal_px, self.scene.focal_px)
         self.episode: Episode | None = None
+        self._started_request: StartEpisode.Request | None = None
+        """The request of the last episode started (a repeat of it is a client's retry)."""
         self.resends = 0
         """Measurements republished because their twist or progress did not come in time."""
         self._clock_ns = int(round(cfg["clock_start_s"] * 1e9))
@@ -107,6 +109,11 @@ class SimNode(Node):
     # --- services ---------------------------------------------------------------------------------
 
     def _on_start(self, request: StartEpisode.Request, response: StartEpisode.Response):
+        if self._started_request is not None and request == self._started_request:
+            # A client's retry (its response was lost: a service's reply can go out before the
+            # client's response reader matched): answer again, never run the episode twice.
+            response.accepted, response.message = True, f"episode {request.episode} already started"
+            return response
         try:
             value = float(get_task(request.task).check(np.array(request.value)))
             if not (np.isfinite(request.noise_px) and request.noise_px >= 0):
@@ -134,6 +141,7 @@ class SimNode(Node):
                                noise_px=np.array([float(request.noise_px)]), stamp0=stamp0,
                                recent=collections.deque(maxlen=(self.metrics_lag or 0) + 2))
         self._latest_twist = None
+        self._started_request = request
         self._episode_pub.publish(info)
         if self.lockstep:
             self._publish_measurement(stamp0)
