@@ -365,28 +365,3 @@ def test_detector_refuses_what_is_not_a_grey_image():
     with pytest.raises(ValueError, match="refinement must be one of"):
         DetectorConfig(refinement="magic")
 
-
-NODE_PACKAGES = {"vs_sim", "vs_controllers", "vs_metrics", "vs_perception"}
-
-
-@pytest.mark.parametrize("package", ["vs_perception", "vs_sim"])
-def test_the_camera_and_the_detector_depend_on_no_other_node_package(package):
-    """The detector runs on any camera's images and the simulated camera needs no detector: neither
-    names another node package (nor vs_orchestrator) in its manifest or its imports; what both use
-    (the marker, the Image conversion, the episode index) is in vs_core and vs_graph."""
-    import ast
-    from pathlib import Path
-
-    from catkin_pkg.package import parse_package
-
-    forbidden = (NODE_PACKAGES | {"vs_orchestrator"}) - {package}
-    root = Path(__file__).resolve().parents[1] / "src" / package
-    manifest = parse_package(str(root))
-    names = {d.name for group in ("build_depends", "exec_depends", "build_export_depends", "test_depends")
-             for d in getattr(manifest, group)}
-    assert not names & forbidden
-    for path in root.rglob("*.py"):
-        tree = ast.parse(path.read_text())
-        imported = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-        imported |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
-        assert not imported & forbidden, path

@@ -7,16 +7,16 @@ and by the metrics node (one), so both apply the same criteria with the same cod
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from vs_core.control import LawStatus
+from vs_core.enums import LabelledIntEnum
 from vs_core.geometry import rotation_angle
 
 
-class Halt(enum.IntEnum):
+class Halt(LabelledIntEnum):
     """Halt reason of an episode; RUNNING while it goes on."""
 
     RUNNING = 0
@@ -31,10 +31,6 @@ class Halt(enum.IntEnum):
     NO_VALID_DECOMPOSITION = 9
     NODE_DIED = 10
     NO_FEATURES = 11
-
-    @property
-    def label(self) -> str:
-        return self.name.lower()
 
 
 LAW_FAILURE_HALT = {

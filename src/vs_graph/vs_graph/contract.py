@@ -43,29 +43,21 @@ so no reliable stream ever drops a sample; at a fixed rate it bounds the backlog
 RESULT_DEPTH = 10
 """Episode results kept for late joiners (an orchestrator that reconnects sees the last ones)."""
 
-STREAM = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=STREAM_DEPTH,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+
+def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
+    """Reliable, keep last ``depth``, with ``durability``: every profile of the graph but SENSOR."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=durability)
+
+
+STREAM = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 """Measurements, twists, progress, /clock: reliable, volatile (the lockstep loop)."""
 
-LATCHED = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+LATCHED = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 """Goal features, camera info, episode info: the latest value, delivered to late joiners (as tf2's
 static broadcaster)."""
 
-STATUS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=STREAM_DEPTH,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+STATUS_QOS = _reliable(STREAM_DEPTH, DurabilityPolicy.TRANSIENT_LOCAL)
 """Controller status: a stream that a late joiner also sees the latest entries of (readiness)."""
 
 COMMANDS = STREAM
@@ -74,12 +66,7 @@ latched: a subscriber that joins late (an arm driver restarted mid-episode) gets
 command. A lockstep subscriber that missed the twist it waits for (matched after it was published)
 gets it again from the simulator's resend: controllers answer a resent measurement from their cache."""
 
-RESULTS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=RESULT_DEPTH,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+RESULTS = _reliable(RESULT_DEPTH, DurabilityPolicy.TRANSIENT_LOCAL)
 """Episode results."""
 
 SENSOR = qos_profile_sensor_data

@@ -32,13 +32,13 @@ corners and a status saying why:
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
+from vs_core.enums import LabelledIntEnum
 from vs_core.marker import BORDER_BITS, Marker
 
 REFINEMENTS = {
@@ -55,7 +55,7 @@ EDGE_CORNER_GAP_CELLS = 0.6
 EDGE_PASSES = 2
 
 
-class DetectionStatus(enum.IntEnum):
+class DetectionStatus(LabelledIntEnum):
     """Outcome of one detection (the values of vs_interfaces/DetectorStatus's codes)."""
 
     OK = 0
@@ -63,10 +63,6 @@ class DetectionStatus(enum.IntEnum):
     WRONG_ID = 2
     PARTIAL_VIEW = 3
     AMBIGUOUS = 4
-
-    @property
-    def label(self) -> str:
-        return self.name.lower()
 
 
 @dataclass(frozen=True)
