@@ -8,6 +8,7 @@ spin_once, fixed stamps on simulated time (the harness publishes /clock).
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -285,6 +286,35 @@ def test_silence_longer_than_the_timeout_gives_one_zero_twist(harness):
     assert len(stale) == 1 and stamp_ns(stale[0].header.stamp) > T0_NS + 250_000_000
     twist, status = h.send(GX, GY, GOOD_Z, iteration=1, stamp=T0_NS + 800_000_000)
     assert status.code == ControllerStatus.OK and np.linalg.norm(twist) > 0
+
+
+def test_undecodable_messages_stop_the_motion_and_never_keep_a_command_alive(harness):
+    """After a valid message, garbage at 20 Hz (empty, random bytes, a truncated and a big-endian
+    FeaturePoints, a huge sequence length): each gets a zero twist stamped now and MALFORMED_INPUT at
+    once, and none re-arms the watchdog, which sends STALE_INPUT command_timeout_s after the last valid
+    message as if nothing had come."""
+    from rclpy.serialization import serialize_message
+
+    h = harness(method="ibvs", command_timeout_s=0.25)
+    twist, status = h.send(GX, GY, GOOD_Z)
+    assert status.code == ControllerStatus.OK and np.linalg.norm(twist) > 0
+    valid = serialize_message(features_msg(FeaturePoints, GX, GY, GOOD_Z, iteration=1, stamp_ns=T0_NS))
+    u_length = valid.index(struct.pack("<I", len(GX)), 40)  # after the header and the two ids
+    garbage = [b"", np.random.default_rng(0).bytes(97), valid[:len(valid) // 2], b"\x00\x00" + valid[2:],
+               valid[:u_length] + struct.pack("<I", 2**31 - 1) + valid[u_length + 4:]]
+    for i, data in enumerate(garbage * 2):
+        now = T0_NS + (i + 1) * 50_000_000
+        h.set_clock(now)
+        n_twists, n_statuses = len(h.twists), len(h.statuses)
+        h.features_pub.publish(data)
+        h.step.until(lambda: any(m.code == ControllerStatus.MALFORMED_INPUT for m in h.statuses[n_statuses:])
+                     and len(h.twists) > n_twists, what=f"answer to garbage {i}")
+        assert all(np.array_equal(twist_array(t.twist), np.zeros(6)) and stamp_ns(t.header.stamp) == now
+                   for t in h.twists[n_twists:]), i
+    h.step.until(lambda: any(m.code == ControllerStatus.STALE_INPUT for m in h.statuses), what="the watchdog")
+    h.step.spin_for(0.2)
+    stale = [m for m in h.statuses if m.code == ControllerStatus.STALE_INPUT]
+    assert len(stale) == 1 and T0_NS + 250_000_000 < stamp_ns(stale[0].header.stamp) <= now
 
 
 # --- output: limits, frame, Twist, halt ----------------------------------------------------------

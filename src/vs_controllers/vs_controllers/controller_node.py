@@ -4,7 +4,8 @@ A thin adapter over ``vs_controllers.servo.Servo``, which decides on each featur
 this node decodes the messages, keeps the goal and the camera's intrinsics up to date, publishes the
 twist in m/s and rad/s in the camera optical frame (moveit_servo's ``speed_units``), stamped with the
 features' stamp, then the status on ``~/status`` (vs_interfaces/ControllerStatus), and runs the
-watchdog: no feature message for ``command_timeout_s`` -> one zero twist and STALE_INPUT. The node
+watchdog: no valid feature message for ``command_timeout_s``, whatever else came -> one zero twist and
+STALE_INPUT; an undecodable message -> a zero twist and MALFORMED_INPUT at once. The node
 keeps running whatever it gets.
 
 Executables: ibvs_node, vs25d_node, kd_node, pcsh_node (``main_<method>``).
@@ -31,6 +32,8 @@ from vs_controllers.servo import WAITING_TEXT, ZERO, Decision, Servo
 
 NODE_NAMES = {"ibvs": "ibvs_node", "2.5d": "vs25d_node", "kd": "kd_node", "pcsh": "pcsh_node"}
 WATCHDOG_MAX_PERIOD_S = 0.1
+VALID_INPUT = (ControllerStatus.OK, ControllerStatus.HALTED_SUCCESS, ControllerStatus.LAW_FAILURE)
+"""Outcomes of a message that decoded and passed every check (a law failure is the law's, not the input's)."""
 LATENCY_SAMPLES = 100_000
 
 
@@ -51,7 +54,8 @@ class ControllerNode(Node):
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
 
-        self._last_receive_ns: int | None = None
+        self._last_valid_ns: int | None = None
+        """Node-clock time of the last feature message that decoded and passed every check."""
         self._last_ids = (0, 0)
         self._stale_reported = False
         self._published_readiness: int | None = None
@@ -93,16 +97,21 @@ class ControllerNode(Node):
         self._publish_readiness()
 
     def _on_features(self, data: bytes) -> None:
+        """Every message is answered (a twist, then a status); only one that decodes and passes every
+        check re-arms the watchdog, so garbage or stale input at any rate never keeps a command alive."""
         received = time.perf_counter()
         now_ns = self.get_clock().now().nanoseconds
-        self._last_receive_ns = now_ns
-        self._stale_reported = False
         try:
             msg = wire.decode_features(data)
         except cdr.DecodeError as exc:
-            self._log_rejected(f"undecodable features message ignored: {exc}")
+            text = f"undecodable features message: {exc}"
+            self._log_rejected(text)
+            self._publish(now_ns, *self._last_ids, Decision(ZERO, ControllerStatus.MALFORMED_INPUT, message=text))
             return
         decision = self.servo.decide(msg, now_ns)
+        if decision.code in VALID_INPUT:
+            self._last_valid_ns = now_ns
+            self._stale_reported = False
         if not decision.resent:
             self._last_ids = (msg.episode, msg.iteration)
             if decision.code == ControllerStatus.STALE_INPUT:
@@ -137,13 +146,14 @@ class ControllerNode(Node):
             self._publish_status(code, self.get_clock().now().nanoseconds, *self._last_ids, message=WAITING_TEXT[code])
 
     def _watchdog(self) -> None:
-        """No feature message for command_timeout_s: one zero twist and STALE_INPUT, then keep waiting."""
-        if self._last_receive_ns is None or self._stale_reported:
+        """No valid feature message for command_timeout_s (whatever else came): one zero twist and
+        STALE_INPUT, then keep waiting."""
+        if self._last_valid_ns is None or self._stale_reported:
             return
         now_ns = self.get_clock().now().nanoseconds
-        if now_ns - self._last_receive_ns > self.servo.timeout_ns:
+        if now_ns - self._last_valid_ns > self.servo.timeout_ns:
             self._stale_reported = True
-            text = f"no features for {(now_ns - self._last_receive_ns) / 1e9:.3f} s"
+            text = f"no valid features for {(now_ns - self._last_valid_ns) / 1e9:.3f} s"
             self._log_rejected(text)
             self._publish(now_ns, *self._last_ids, Decision(ZERO, ControllerStatus.STALE_INPUT, message=text))
 
