@@ -1,4 +1,4 @@
-"""Gain calibration is code, and the committed file is what it produces."""
+"""Gain calibration is code (that the committed file is what it produces: tests/test_orchestrator_cli.py)."""
 
 import numpy as np
 import pytest
@@ -8,14 +8,6 @@ from vs_core.halt import Halt, HaltCriteria
 from vs_core.scene import Scene
 
 pytestmark = pytest.mark.unit
-
-
-def test_committed_gains_are_regenerated_exactly_by_the_calibration():
-    committed = gains.default_gains_path().read_text()
-    import yaml
-
-    methods = list(yaml.safe_load(committed))
-    assert gains.render(gains.calibrate(methods)) == committed
 
 
 def test_each_calibrated_gain_is_the_smallest_that_zeroes_its_dof_in_30_iterations():

@@ -132,12 +132,13 @@ def test_sweep_unreadable_or_malformed_config(tmp_path, capsys):
     assert code == 2 and "cannot read" in err
 
 
-def test_calibrate_check_detects_an_edited_gains_file(tmp_path, capsys):
+def test_calibrate_check_regenerates_the_committed_gains_and_detects_an_edit(tmp_path, capsys):
+    """The committed gains file is exactly what the calibration of every method writes."""
     from vs_core import gains
 
     p = tmp_path / "gains.yaml"
     shutil.copy(gains.default_gains_path(), p)
-    assert run_cli(capsys, "calibrate", "--methods", "ibvs", "--out", str(p), "--check")[0] == 0
+    assert run_cli(capsys, "calibrate", "--out", str(p), "--check")[0] == 0
     p.write_text(p.read_text().replace("Tz: 0.", "Tz: 1."))
     assert run_cli(capsys, "calibrate", "--methods", "ibvs", "--out", str(p), "--check")[0] == 1
 
