@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from bits import identical
 from vs_core import backends
 from vs_core.camera import interaction_matrix
 from vs_core.linalg import lstsq
@@ -17,15 +18,6 @@ from vs_core.linalg import lstsq
 pytestmark = pytest.mark.unit
 
 SPECIAL = [0.0, -0.0, 1.0, -1.0, 2.5, -2.5, 5e-324, 1e308, math.inf, -math.inf, math.nan]
-
-
-def identical(a, b):
-    a, b = np.asarray(a), np.asarray(b)
-    if a.shape != b.shape or a.dtype != b.dtype:
-        return False
-    if a.dtype.kind == "f":
-        return bool(np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b)))
-    return bool(np.array_equal(a, b))
 
 
 def test_identical_tells_the_sign_of_zero_and_nan():

@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+from bits import identical
 from vs_core import backends, control, engine, gains, tasks
 from vs_core import homography as hg
 from vs_core.camera import project
@@ -24,15 +25,6 @@ pytestmark = pytest.mark.unit
 
 FOCAL = 780.0
 E3 = np.array([0.0, 0.0, 1.0])
-
-
-def identical(a, b):
-    a, b = np.asarray(a), np.asarray(b)
-    if a.shape != b.shape or a.dtype != b.dtype:
-        return False
-    if a.dtype.kind == "f":
-        return bool(np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b)))
-    return bool(np.array_equal(a, b))
 
 
 def assert_rows_identical(one, many, i, what):

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from bits import identical
 from vs_core import control, engine, gains, tasks
 from vs_core.geometry import axis_rotation, make_pose
 from vs_core.halt import Halt
@@ -88,10 +89,6 @@ def test_lstsq_equals_the_pseudo_inverse_and_flags_rank_deficiency():
     assert np.all(np.isfinite(x))
 
 
-def same_bits(a, b):
-    return a.shape == b.shape and np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b))
-
-
 @pytest.mark.parametrize("k", [None, 2])
 def test_lstsq_on_one_episode_is_its_row_of_a_batch_bit_for_bit(k):
     """A node's call (batch (1,) or ()) takes the Python-float path; it must be the vector path's result."""
@@ -108,11 +105,11 @@ def test_lstsq_on_one_episode_is_its_row_of_a_batch_bit_for_bit(k):
     for i in range(len(A)):
         x1, ok1 = lstsq(A[i:i + 1], b[i:i + 1])
         x0, ok0 = lstsq(A[i], b[i])
-        assert same_bits(x1[0], x[i]) and same_bits(x0, x[i]) and ok1.shape == (1,) and ok0.shape == ()
+        assert identical(x1[0], x[i]) and identical(x0, x[i]) and ok1.shape == (1,) and ok0.shape == ()
         assert ok1[0] == ok0 == ok[i]
     if k is None:
         x1, ok1 = lstsq(A[:1], b[0])  # A's and b's batch shapes broadcast to one episode
-        assert same_bits(x1[0], x[0]) and ok1[0]
+        assert identical(x1[0], x[0]) and ok1[0]
 
 
 def episode_batch(n_trials=4):
