@@ -187,6 +187,23 @@ def test_features_older_than_the_timeout_are_stale():
     assert d.code == ControllerStatus.OK
 
 
+def test_features_stamped_ahead_of_the_clock_are_stale_and_other_clocks_are_named():
+    """A stamp in the future is no fresher than an old one: both beyond command_timeout_s are refused; a
+    stream an hour away is on another clock (sim time against wall time), and the message says so."""
+    servo = ready_servo("ibvs", command_timeout_s=0.25)
+    d = servo.decide(features(GOOD_F, GOOD_Z, stamp=T0_NS + 250_000_001), T0_NS)
+    assert d.code == ControllerStatus.STALE_INPUT and np.array_equal(d.twist, np.zeros(6))
+    assert d.message == "features stamped 0.250 s ahead of this node's clock (command_timeout_s 0.25)"
+    hour = 3600 * 1_000_000_000
+    for stamp, now in ((T0_NS + hour, T0_NS), (T0_NS, T0_NS + hour)):
+        d = servo.decide(features(GOOD_F, GOOD_Z, iteration=1, stamp=stamp), now)
+        assert d.code == ControllerStatus.STALE_INPUT and "different clocks (use_sim_time" in d.message
+    d = servo.decide(features(GOOD_F, GOOD_Z, iteration=2, stamp=T0_NS + 31_250_000), T0_NS)  # one period ahead
+    assert d.code == ControllerStatus.OK  # lockstep: the measurement may come before its /clock
+    d = servo.decide(features(GOOD_F, GOOD_Z, iteration=3, stamp=T0_NS), 0)
+    assert d.code == ControllerStatus.OK  # sim time before the first /clock: nothing to judge the stamp by
+
+
 def test_law_failure_gives_zero_twist_and_the_law_status():
     servo = ready_servo("ibvs")
     x = np.full(4, 10.0)

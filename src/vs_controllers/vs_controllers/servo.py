@@ -3,7 +3,8 @@
 call ``Servo.decide``; this module never imports rclpy.
 
 In this order (docs/node-graph.md "Controllers"): no goal or no intrinsics -> WAITING_*; features
-older than ``command_timeout_s`` -> STALE_INPUT; malformed -> MALFORMED_INPUT; mean error below
+stamped more than ``command_timeout_s`` before or after the node's clock -> STALE_INPUT (the message says
+when the two clocks are far apart); malformed -> MALFORMED_INPUT; mean error below
 ``success_px`` -> HALTED_SUCCESS for the rest of the episode; law failure -> LAW_FAILURE; otherwise OK
 with the law's per-iteration twist times ``control_rate_hz`` in m/s and rad/s, scaled down as a whole
 to ``max_linear_speed`` / ``max_angular_speed``. Every code but OK comes with a zero twist. The law
@@ -33,6 +34,8 @@ from vs_controllers.safety import check_points, saturate
 ZERO = np.zeros(6)
 ZERO.setflags(write=False)
 ANSWERS_KEPT = 16
+CLOCKS_APART_NS = 60 * 1_000_000_000
+"""Features stamped this far from the node's clock are on another clock (sim time against wall time)."""
 """Answers kept for resent measurements (a lockstep sim resends the few its metrics node may have missed)."""
 WAITING_TEXT = {
     ControllerStatus.WAITING_FOR_GOAL: "no goal features yet",
@@ -171,8 +174,12 @@ class Servo:
             return Decision(ZERO, self.readiness, message=WAITING_TEXT[self.readiness])
         p = self.params
         age_ns = now_ns - msg.stamp
-        if age_ns > self.timeout_ns:
-            text = f"features {age_ns / 1e9:.3f} s old (command_timeout_s {p['command_timeout_s']:g})"
+        ahead = now_ns > 0 and -age_ns > self.timeout_ns  # a clock at 0 is sim time before its first /clock
+        if age_ns > self.timeout_ns or ahead:
+            when = f"{age_ns / 1e9:.3f} s old" if age_ns > 0 else f"stamped {-age_ns / 1e9:.3f} s ahead of this node's clock"
+            text = f"features {when} (command_timeout_s {p['command_timeout_s']:g})"
+            if abs(age_ns) > CLOCKS_APART_NS:
+                text += ": the features and this node are on different clocks (use_sim_time on one side only?)"
             return Decision(ZERO, ControllerStatus.STALE_INPUT, message=text)
         mode = p["depth_mode"]
         x, y, depth = msg.u, msg.v, msg.depth
