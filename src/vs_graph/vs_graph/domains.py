@@ -17,7 +17,8 @@ GRAPH_DOMAINS = (*range(215, 233), *range(101, 0, -1))
 """Claimed by the graph engine, in order: 215-232 first (above the ephemeral port range), then 101 down."""
 TEST_DOMAINS = tuple(range(1, 101))
 """Claimed by the tests' ``ros_domain_id`` fixture, from 1 up (the graph engine takes these last)."""
-LOCK_DIR = Path(tempfile.gettempdir()) / "vs-graph-domains"
+LOCK_DIR = (Path("/tmp") if Path("/tmp").is_dir() else Path(tempfile.gettempdir())) / "vs-graph-domains"
+"""Host-wide, as a domain is: not under TMPDIR, which a process may set for itself alone."""
 
 
 class DomainsBusy(RuntimeError):
