@@ -34,9 +34,9 @@ from vs_controllers.safety import check_points, saturate
 ZERO = np.zeros(6)
 ZERO.setflags(write=False)
 ANSWERS_KEPT = 16
+"""Answers kept for resent measurements (a lockstep sim resends the few its metrics node may have missed)."""
 CLOCKS_APART_NS = 60 * 1_000_000_000
 """Features stamped this far from the node's clock are on another clock (sim time against wall time)."""
-"""Answers kept for resent measurements (a lockstep sim resends the few its metrics node may have missed)."""
 WAITING_TEXT = {
     ControllerStatus.WAITING_FOR_GOAL: "no goal features yet",
     ControllerStatus.WAITING_FOR_CAMERA_INFO: "no camera_info yet",
