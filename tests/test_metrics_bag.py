@@ -241,6 +241,29 @@ def test_a_fixed_rate_episode_on_the_wall_clock_ends_with_its_result(context, tm
     assert replay.recompute(bag) == replay.recorded_result(bag)
 
 
+def test_undecodable_messages_are_ignored_and_the_episode_goes_on(context, tmp_path):
+    """Garbage on the recorded streams (features, twists, status) is counted and logged by the metrics node
+    and the simulator (twists), never raised out of a callback (it would end the node) nor taken into the
+    episode, which ends as the batch's."""
+    g = Graph(context, tmp_path / "bags", "ibvs")
+    try:
+        pubs = [g.probe.create_publisher(t, topic, qos) for t, topic, qos in (
+            (FeaturePoints, contract.FEATURES, contract.STREAM), (TwistStamped, contract.CMD_TWIST, contract.COMMANDS),
+            (ControllerStatus, "/controller/status", contract.STATUS_QOS))]
+        g.step.until(lambda: all(p.get_subscription_count() for p in pubs), what="garbage publishers matched")
+        for pub in pubs:
+            for data in (b"", b"\x00\x01\x00\x00\x07", np.random.default_rng(1).bytes(40)):
+                pub.publish(data)
+        g.step.until(lambda: g.metrics.undecodable >= 9 and g.sim.undecodable >= 3, what="garbage counted")
+        result = g.run(episode=1, method="ibvs", task="t1", value=30.0, noise_px=0.0, depth_mode="true", trial=0,
+                       base_seed=0, seed=0, max_iterations=300)
+    finally:
+        g.close()
+    law = control.make_law("ibvs", engine.scene_goal(SCENE), gains.load_gains("ibvs"))
+    ref = engine.run(law, tasks.start_pose("t1", np.array([30.0])), np.zeros(1, np.uint64), np.zeros(1), "true", SCENE).row(0)
+    assert (result.halt_reason, result.iterations) == (ref["halt_reason"], ref["iterations"])
+
+
 def test_abort_episode_ends_it_with_the_reason_given(context, tmp_path):
     """abort_episode (vs_interfaces/AbortEpisode): an unknown reason is refused and the episode goes on;
     no_features ends it there, in the result and in its bag; with nothing running it says so."""

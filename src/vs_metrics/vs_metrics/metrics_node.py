@@ -30,7 +30,7 @@ from vs_interfaces.msg import ControllerStatus, EpisodeInfo, EpisodeProgress, Ep
 from vs_interfaces.srv import AbortEpisode
 
 from vs_core.halt import Halt
-from vs_graph import contract, wire
+from vs_graph import cdr, contract, wire
 from vs_graph.convert import Intrinsics, halt_criteria, matrix_from_quaternion, point_arrays, stamp_ns, to_stamp
 from vs_graph.params import declare, load_spec
 from vs_graph.runtime import run_node
@@ -68,6 +68,8 @@ class MetricsNode(Node):
     def __init__(self, name: str = "metrics_node", **node_kwargs):
         super().__init__(name, **node_kwargs)
         self.cfg = cfg = declare(self, SPECS)
+        self.undecodable = 0
+        """Messages ignored because they did not decode."""
         self.bag_dir = Path(cfg["bag_dir"])
         self.results: list[EpisodeResult] = []
         """Every EpisodeResult this node published, in order."""
@@ -148,7 +150,11 @@ class MetricsNode(Node):
         self._advance()
 
     def _on_points(self, kind: str, data: bytes) -> None:
-        msg = wire.decode_features(data)
+        try:
+            msg = wire.decode_features(data)
+        except cdr.DecodeError as exc:
+            self._undecodable(kind, exc)
+            return
         table = self._points[kind]
         key = (msg.episode, msg.iteration)
         if key not in table:  # a resent measurement: the first copy counts
@@ -158,12 +164,22 @@ class MetricsNode(Node):
 
     def _on_stamped(self, kind: str, data: bytes) -> None:
         table = self._stamped[kind]
-        stamp = wire.decode_clock(data) if kind == "clock" else wire.stamp_of(data)
-        if stamp in table:
-            return  # a resent answer (or the twist from the second subscription): the first counts
-        table[stamp] = (wire.decode_status(data) if kind == "status" else None, data)
+        try:
+            stamp = wire.decode_clock(data) if kind == "clock" else wire.stamp_of(data)
+            if stamp in table:
+                return  # a resent answer: the first counts
+            status = wire.decode_status(data) if kind == "status" else None
+        except cdr.DecodeError as exc:
+            self._undecodable(kind, exc)
+            return
+        table[stamp] = (status, data)
         _bound(table)
         self._advance()
+
+    def _undecodable(self, kind: str, exc: cdr.DecodeError) -> None:
+        """A message that is not what its topic carries: counted and logged, never part of an episode."""
+        self.undecodable += 1
+        self.get_logger().error(f"{self._topic[kind]}: undecodable message ignored: {exc}", throttle_duration_sec=5.0)
 
     # --- the episode --------------------------------------------------------------------------------
 

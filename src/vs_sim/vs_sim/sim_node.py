@@ -24,7 +24,7 @@ from vs_interfaces.srv import StartEpisode
 from vs_core.engine import measure, measurement_noise, move
 from vs_core.scene import DEPTH_MODES, Scene
 from vs_core.tasks import get_task, start_pose
-from vs_graph import contract, wire
+from vs_graph import cdr, contract, wire
 from vs_graph.convert import Intrinsics, fill_points, halt_criteria, period_ns, quaternion_from_matrix, to_stamp
 from vs_graph.params import declare, load_spec
 from vs_graph.runtime import run_node
@@ -74,6 +74,8 @@ class SimNode(Node):
         self.metrics_lag = cfg["metrics_lag"] if cfg["wait_for_metrics"] else None
         self.camera = Intrinsics(self.scene.focal_px, self.scene.focal_px)
         self.episode: Episode | None = None
+        self.undecodable = 0
+        """Messages ignored because they did not decode."""
         self._started_request: StartEpisode.Request | None = None
         """The request of the last episode started (a repeat of it is a client's retry)."""
         self.resends = 0
@@ -219,7 +221,11 @@ class SimNode(Node):
     # --- lockstep -----------------------------------------------------------------------------------
 
     def _on_twist(self, data: bytes) -> None:
-        stamp, _, twist = wire.decode_twist_stamped(data)
+        try:
+            stamp, _, twist = wire.decode_twist_stamped(data)
+        except cdr.DecodeError as exc:
+            self._undecodable("cmd_twist", exc)
+            return
         if not np.all(np.isfinite(twist)):
             self.get_logger().error("non-finite twist ignored", throttle_duration_sec=1.0)
             return
@@ -234,7 +240,11 @@ class SimNode(Node):
         self._step_if_ready(ep)
 
     def _on_progress(self, data: bytes) -> None:
-        _, episode, iteration, halt_reason, _ = wire.decode_progress(data)
+        try:
+            _, episode, iteration, halt_reason, _ = wire.decode_progress(data)
+        except cdr.DecodeError as exc:
+            self._undecodable("episode_progress", exc)
+            return
         ep = self.episode
         if ep is None or not ep.running or episode != ep.info.episode:
             return
@@ -244,6 +254,11 @@ class SimNode(Node):
             ep.verdict = iteration
             ep.progress_at = time.monotonic()
             self._step_if_ready(ep)
+
+    def _undecodable(self, topic: str, exc: cdr.DecodeError) -> None:
+        """A message that is not what its topic carries: counted and logged, never applied."""
+        self.undecodable += 1
+        self.get_logger().error(f"{topic}: undecodable message ignored: {exc}", throttle_duration_sec=1.0)
 
     def _verdict_in(self, ep: Episode) -> bool:
         """The metrics node's verdicts are recent enough for measurement k + 1 (or not awaited)."""
