@@ -20,7 +20,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from vs_core.engine import RESULT_COLUMNS
+from vs_core.engine import METRICS as ENGINE_METRICS, RESULT_COLUMNS
 from vs_core.control import LAWS
 from vs_core.halt import HaltCriteria
 import bag_oracle as replay
@@ -31,7 +31,7 @@ from vs_orchestrator.config import Episode
 pytestmark = pytest.mark.system
 
 ROOT = Path(__file__).resolve().parents[1]
-METRICS = graph.METRIC_NAMES[1:]
+METRICS = ENGINE_METRICS[1:]  # iterations is compared exactly, the rest to 1e-9
 
 
 def grid(methods, depth_modes, cells, trials=1):

@@ -36,6 +36,7 @@ from typing import Callable, Sequence
 
 import yaml
 
+from vs_core.engine import METRICS
 from vs_core.halt import Halt, HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
@@ -49,9 +50,6 @@ READY_TIMEOUT_S = 60.0
 CALL_RETRY_S = 5.0
 STOP_TIMEOUT_S = 5.0
 ABORT_TIMEOUT_S = 10.0
-METRIC_NAMES = ("iterations", "final_error_px", "final_error_true_px", "max_feature_excursion_px",
-                "max_camera_excursion_m", "max_camera_rotation_deg")
-
 
 @dataclass(frozen=True)
 class GraphOptions:
@@ -230,7 +228,7 @@ def result_row(ep: Episode, base_seed: int, result) -> dict:
     """A results row (RESULT_COLUMNS) of an EpisodeResult."""
     row = {"method": ep.method, "task": ep.task, "value": ep.value, "noise_px": ep.noise_px, "depth_mode": ep.depth_mode,
            "trial": ep.trial, "seed": base_seed}
-    row.update({name: getattr(result, name) for name in METRIC_NAMES})
+    row.update({name: getattr(result, name) for name in METRICS})
     row["iterations"] = int(row["iterations"])
     row["halt_reason"] = result.halt_reason
     return row
@@ -239,7 +237,7 @@ def result_row(ep: Episode, base_seed: int, result) -> dict:
 def died_row(ep: Episode, base_seed: int) -> dict:
     """The row of an episode whose metrics are unknown (its metrics node died): 0 iterations, NaN."""
     row = {"method": ep.method, "task": ep.task, "value": ep.value, "noise_px": ep.noise_px, "depth_mode": ep.depth_mode,
-           "trial": ep.trial, "seed": base_seed, **{name: math.nan for name in METRIC_NAMES}}
+           "trial": ep.trial, "seed": base_seed, **{name: math.nan for name in METRICS}}
     row["iterations"] = 0
     row["halt_reason"] = Halt.NODE_DIED.label
     return row
