@@ -3,9 +3,18 @@ import os
 import sys
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 _RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 TIERS = ('unit', 'node', 'system')
+
+# Property-based tests are bounded so the tiers stay fast: a test may lower max_examples, not raise it.
+# No deadline (the machine is shared and noisy); no example database in the checkout; in CI the
+# examples are derandomized so a failure there reproduces here with HYPOTHESIS_PROFILE=ci.
+settings.register_profile('dev', max_examples=50, deadline=None, database=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile('ci', parent=settings.get_profile('dev'), derandomize=True)
+settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'ci' if os.environ.get('CI') else 'dev'))
 
 
 def pytest_configure(config):
