@@ -20,14 +20,18 @@ from vs_core.halt import HaltCriteria
 from vs_core.scene import DEPTH_MODES, Scene
 from vs_core.tasks import TASKS, get_task
 
-from vs_orchestrator import batch
-from vs_orchestrator.config import ENGINES, ConfigError, Episode, load
+from vs_orchestrator import batch, paths
+from vs_orchestrator.config import ENGINES, ConfigError, Episode, SweepConfig, load
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 GRAPH_CHUNK = 32
 """Episodes per chunk of a --engine graph sweep (each chunk starts its worker's nodes once)."""
+GRAPH_BAGS, GRAPH_LOGS = "bags", "logs"
+"""Where --engine graph writes the episodes' bags (under the sweep's DIR, else the working directory) and,
+in a sweep, the node logs."""
+VERSIONS = "versions.json"
 
 
 class UsageError(ValueError):
@@ -72,8 +76,92 @@ def _graph_runner(out: Path | None = None):
 
     from vs_orchestrator import graph
 
-    options = graph.GraphOptions(bag_dir=(out / "bags") if out else "bags", log_dir=(out / "logs") if out else None)
+    options = graph.GraphOptions(bag_dir=(out / GRAPH_BAGS) if out else GRAPH_BAGS,
+                                 log_dir=(out / GRAPH_LOGS) if out else None)
     return functools.partial(graph.run_episodes, options=options)
+
+
+# --- path arguments and the scheduler: checked before any work starts (vs_orchestrator.paths) -----------
+
+def _results_layout(ablations=(), graph: bool = False) -> tuple[list[str], list[str]]:
+    """(directories, files) a sweep writes under its DIR, relative to it: what ``paths.output_dir`` checks."""
+    from vs_orchestrator import sweep
+    from vs_report import report, stored, tables
+
+    def store(prefix: str) -> tuple[list[str], list[str]]:
+        tabled = [f"{prefix}{stem}{ext}" for stem in (tables.RESULTS, tables.CELLS) for ext in (".parquet", ".csv")]
+        return ([f"{prefix}{stored.PARTS}"],
+                [f"{prefix}{stored.CONFIG}", f"{prefix}{gains.GAINS_FILE}", *tabled,
+                 f"{prefix}{stored.PARTS}/{sweep.PLAN}", f"{prefix}{stored.PARTS}/{stored.RUNS}"])
+
+    dirs, files = store("")
+    dirs += [stored.TRAJECTORIES, stored.ABLATIONS, report.FIGURES] + ([GRAPH_BAGS, GRAPH_LOGS] if graph else [])
+    files += [VERSIONS] + [f"{stem}{ext}" for stem in (report.REPORT, report.ATLAS) for ext in (".md", ".html")]
+    for name in ablations:
+        where = f"{stored.ABLATIONS}/{name}"
+        more_dirs, more_files = store(f"{where}/")
+        dirs += [where, *more_dirs]
+        files += [*more_files, f"{where}/{stored.ABLATION_INFO}"]
+    return dirs, files
+
+
+def _sweep_out(args, cfg: SweepConfig) -> Path:
+    return paths.output_dir("--out", args.out, *_results_layout((a.name for a in cfg.ablations),
+                                                                args.engine == "graph"))
+
+
+def _check_scheduler(address: str | None) -> None:
+    from vs_orchestrator import sweep
+
+    if address is None:
+        return
+    if not address:
+        raise UsageError("--scheduler: empty address; expected scheme://host:port, e.g. tcp://127.0.0.1:8786")
+    try:
+        sweep.check_scheduler(address)
+    except ValueError as exc:
+        raise UsageError(f"--scheduler {paths.show(address)}: {exc}") from None
+
+
+GAINS_FILE_MAX_BYTES = 1 << 16
+"""A gains file is a few hundred bytes: a larger file at ``calibrate --out`` is something else."""
+
+
+def _stored_gains(target: Path, exists_to: str) -> dict:
+    """The gains table at ``target`` ({} when it is absent or empty); a ``UsageError`` naming what the file
+    holds when it is not a gains file (``exists_to``: what the calibration was about to do with it)."""
+    from vs_core.gains import DOFS
+
+    if not target.exists():
+        return {}
+
+    def refuse(found: str) -> UsageError:
+        return UsageError(f"--out {paths.show(target)}: {found}, not a gains file (a mapping of methods "
+                          f"{', '.join(LAWS)} to gains on {', '.join(DOFS)}); refusing to {exists_to} it")
+
+    size = target.stat().st_size
+    if size > GAINS_FILE_MAX_BYTES:
+        raise refuse(f"holds {size} bytes")
+    try:
+        raw = yaml.safe_load(target.read_bytes().decode())
+    except UnicodeDecodeError:
+        raise refuse("holds binary data") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise refuse(f"holds text that is not YAML{f' (line {mark.line + 1})' if mark else ''}") from None
+    if raw is None:
+        return {}
+    if not isinstance(raw, dict):
+        raise refuse(f"holds a YAML {type(raw).__name__} ({str(raw)[:40]!r})" if not isinstance(raw, list)
+                     else "holds a YAML list")
+    others = [k for k in raw if k not in LAWS]
+    if others:
+        raise refuse(f"holds the key(s) {', '.join(repr(k)[:40] for k in others[:3])}")
+    for method, row in raw.items():
+        if not (isinstance(row, dict) and set(row) <= set(DOFS)
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row.values())):
+            raise refuse(f"holds {method}: {str(row)[:40]!r}")
+    return raw
 
 
 def _image_episode(args, value: float) -> dict:
@@ -103,6 +191,8 @@ def cmd_episode(args) -> int:
     if args.features == "image":  # simulator -> camera images -> marker detector -> controller (image_loop)
         row = _image_episode(args, value)
     else:
+        if args.engine == "graph":
+            paths.output_dir("bag directory", GRAPH_BAGS)
         runner = _graph_runner() if args.engine == "graph" else batch.run_episodes
         row = runner([ep], args.seed, Scene(), HaltCriteria(max_iterations=args.max_iterations), args.interaction)[0]
     row.pop("trial")
@@ -136,19 +226,20 @@ def cmd_sweep(args) -> int:
     from vs_report import report, tables
     from vs_orchestrator import sweep
 
-    cfg = load(args.config)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    cfg = load(paths.input_file("--config", args.config))
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    out = _sweep_out(args, cfg)
+    _check_scheduler(args.scheduler)
+    out.mkdir(parents=True, exist_ok=True)
     graph = args.engine == "graph"
     engine = {"runner": _graph_runner(out)} if graph else {}
     run = sweep.run_sweep(cfg, out, workers=args.workers, scheduler=args.scheduler,
                           chunk_size=args.chunk_size or (GRAPH_CHUNK if graph else None),
                           progress=_progress(args), restart=args.restart, **engine)
     (out / "config.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-    (out / "versions.json").write_text(json.dumps(_versions(), indent=2) + "\n")
-    shutil.copyfile(gains.default_gains_path(), out / "gains.yaml")
+    (out / VERSIONS).write_text(json.dumps(_versions(), indent=2) + "\n")
+    shutil.copyfile(gains.default_gains_path(), out / gains.GAINS_FILE)
     tables.write_results(out, run.results)
     print(tables.summary_text(run.results))
     print(f"{len(run.results)} episodes -> {out / 'results.parquet'}, {out / 'results.csv'} "
@@ -170,9 +261,10 @@ def cmd_report(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
-    out = Path(args.dir)
+    out = paths.output_dir("DIR", paths.input_dir("DIR", args.dir), *_results_layout())
     if not (out / "config.yaml").exists():
-        raise UsageError(f"{out}: no config.yaml; not a sweep directory (run `vs-orchestrate sweep` first)")
+        raise UsageError(f"DIR {paths.show(out)}: no config.yaml; not a sweep directory "
+                         "(run `vs-orchestrate sweep` first)")
     path = report.build(out, workers=args.workers, bar=_figure_bar(args))
     print(f"report -> {path}, {path.with_suffix('.html')}")
     return 0
@@ -180,15 +272,15 @@ def cmd_report(args) -> int:
 
 def cmd_calibrate(args) -> int:
     methods = args.methods or list(LAWS)
-    target = Path(args.out)
+    target = paths.input_file("--out", args.out) if args.check else paths.output_file("--out", args.out)
+    stored = _stored_gains(target, "check" if args.check else "overwrite")
     table = {m: {} for m in LAWS}
-    if args.methods and target.exists():
-        table.update(yaml.safe_load(target.read_text()) or {})
+    if args.methods:
+        table.update(stored)
     table.update(gains.calibrate(methods))
     text = gains.render({m: row for m, row in table.items() if row})
     if args.check:
-        current = target.read_text() if target.exists() else ""
-        if current != text:
+        if target.read_text() != text:
             print(f"{target} differs from a fresh calibration:\n{text}", file=sys.stderr)
             return 1
         print(f"{target} matches a fresh calibration")
@@ -267,6 +359,13 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, UsageError, ValueError, FileNotFoundError) as exc:
         print(f"vs-orchestrate {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # never a traceback on the user's terminal, unless asked for
+        if os.environ.get("VS_ORCHESTRATE_DEBUG"):
+            raise
+        why = " ".join(str(exc).split())
+        print(f"vs-orchestrate {args.command}: internal error: {type(exc).__name__}: {why} "
+              "(VS_ORCHESTRATE_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -43,6 +43,7 @@ from vs_core.scene import Scene
 
 from vs_graph import domains
 from vs_graph.runtime import PROFILES_ENV, discovery_profile
+from vs_orchestrator import paths
 from vs_orchestrator.config import Episode
 
 CONTROLLER_NODE = "controller"
@@ -57,7 +58,9 @@ class GraphOptions:
 
     rate_hz: lockstep rate (a power of two makes the graph reproduce the batch engine bit for bit);
     bag_dir: where the metrics node writes the episodes' bags (None: no bags); log_dir: the nodes'
-    output, one file per process (None: a temporary directory, removed when nothing went wrong);
+    output, one file per process (None: a temporary directory, removed when nothing went wrong); each
+    is checked before any node starts (``run_episodes`` raises ``paths.PathError`` when it cannot be
+    created or written);
     domains: ROS_DOMAIN_ID of each worker (None: claimed from domains.GRAPH_DOMAINS); episode_timeout_s: wall
     time of an episode before its nodes count as hung (None: 30 s + 50 ms per allowed iteration);
     max_deaths: consecutive node deaths after which a worker gives up (its remaining episodes are
@@ -521,6 +524,10 @@ def run_episodes(
         executable(package, name)
     for method in {ep.method for ep in episodes}:
         controller_executable(method)
+    # Bags and logs that cannot be written are an error now, not episodes lost later.
+    for name in ("bag_dir", "log_dir"):
+        if getattr(options, name) is not None:
+            paths.output_dir(f"GraphOptions.{name}", getattr(options, name))
     # Quick discovery for this process's participants too, unless Fast DDS was loaded already.
     os.environ.setdefault(PROFILES_ENV, discovery_profile())
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vs_orchestrator import paths
+
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 FEATURES_SOURCES = ("sim", "image")
@@ -150,6 +152,8 @@ def run_episode(ep: ImageEpisode, timeout_s: float = 120.0, executor_kind: str =
 
     if ep.features not in FEATURES_SOURCES:
         raise ValueError(f"features must be one of {', '.join(FEATURES_SOURCES)}, got {ep.features!r}")
+    if bag_dir is not None:
+        paths.output_dir("bag_dir", bag_dir)  # recording that cannot happen is an error before any node starts
     context = Context()
     rclpy.init(context=context, **({} if domain_id is None else {"domain_id": int(domain_id)}))
     nodes = []

@@ -272,6 +272,69 @@ def _pool(jobs: list[Job], workers: int) -> Iterator[tuple]:
     return pool_map(run_job, jobs, workers)
 
 
+SCHEDULER_TIMEOUT_S = 5.0
+"""How long ``check_scheduler`` waits for a Dask scheduler to answer [s]."""
+SCHEDULER_TRANSPORTS = ("tcp", "tls", "ws", "wss")
+"""Schemes of distributed's comm registry that connect over a TCP socket (``check_scheduler`` tries the
+socket first: a refused connection is known at once; distributed would retry until its timeout)."""
+
+
+def check_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> None:
+    """Return when ``address`` names a Dask scheduler that answers within ``timeout`` seconds, else raise
+    ``ValueError`` saying what is wrong: ``scheme://host:port`` with a scheme of ``distributed.comm``'s
+    registry (``host:port`` alone is tcp, as for distributed), then a connection and an ``identity``
+    request (what ``distributed.Client`` asks first), each bounded by ``timeout``."""
+    import asyncio
+    import socket
+
+    from distributed.comm import connect, registry
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.security import Security
+
+    scheme, location = parse_address(address)
+    if scheme == "inproc":
+        raise ValueError("an inproc address is only reachable inside the process that made it; "
+                         "give the scheduler's tcp://host:port")
+    if scheme not in registry.backends:
+        schemes = "|".join(b for b in registry.backends if b != "inproc")
+        raise ValueError(f"unknown scheme {scheme!r}; expected {schemes}://host:port, "
+                         "e.g. tcp://127.0.0.1:8786")
+    try:
+        host, port = parse_host_port(location)
+    except ValueError:
+        raise ValueError("expected scheme://host:port, e.g. tcp://127.0.0.1:8786") from None
+    if not host or not 1 <= port <= 65535:
+        raise ValueError("expected a host and a port in 1..65535, e.g. tcp://127.0.0.1:8786")
+    if scheme in SCHEDULER_TRANSPORTS:
+        try:
+            socket.create_connection((host, port), timeout=timeout).close()
+        except socket.gaierror as exc:
+            raise ValueError(f"unknown host {host!r} ({exc.strerror})") from None
+        except OSError as exc:
+            raise ValueError(f"nothing answers at {host}:{port} ({exc.strerror or 'timed out'})") from None
+
+    async def identity() -> dict:
+        comm = await connect(address, timeout=timeout, **Security().get_connection_args("client"))
+        try:
+            await comm.write({"op": "identity"})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    async def bounded() -> dict:
+        return await asyncio.wait_for(identity(), timeout)
+
+    try:
+        reply = asyncio.run(bounded())
+    except Exception as exc:  # noqa: BLE001 - whatever the attempt raised, the scheduler is not reachable
+        why = " ".join(str(exc).split())
+        raise ValueError(f"no Dask scheduler answered within {timeout:g} s "
+                         f"({type(exc).__name__}{': ' + why if why else ''})") from None
+    found = reply.get("type") if isinstance(reply, dict) else None
+    if found != "Scheduler":
+        raise ValueError(f"answers, but as {found or 'something else'}, not as a Dask scheduler")
+
+
 def _dask(address: str) -> Callable[[list[Job], int], Iterator[tuple]]:
     def run(jobs: list[Job], workers: int) -> Iterator[tuple]:
         from distributed import Client, as_completed
