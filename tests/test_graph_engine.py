@@ -200,6 +200,20 @@ def _cli(*args, **kw):
     return [str(ROOT / ".venv" / "bin" / "vs-orchestrate"), *args]
 
 
+def test_a_bag_directory_that_cannot_be_created_is_an_error_before_any_node_starts(tmp_path):
+    """Bags or logs that cannot be written are refused before a node starts (every bag was lost without a
+    word, exit 0)."""
+    from vs_orchestrator.paths import PathError
+
+    (tmp_path / "bags").write_text("a file\n")
+    episodes = grid(["ibvs"], ["true"], [("t1", 30.0, 0.0)])
+    for options, name in ((graph.GraphOptions(bag_dir=tmp_path / "bags", log_dir=tmp_path / "logs"), "bag_dir"),
+                          (graph.GraphOptions(bag_dir=None, log_dir=tmp_path / "bags" / "logs"), "log_dir")):
+        with pytest.raises(PathError, match=rf"GraphOptions.{name} \S*bags\S*: (\S*bags )?is a regular file"):
+            graph.run_episodes(episodes, 0, options=options, log=lambda s: None)
+    assert not (tmp_path / "logs").exists() and node_processes_under(tmp_path) == []
+
+
 def test_cli_sweep_and_episode_with_the_graph_engine(tmp_path):
     config = {"name": "graph-cli", "base_seed": 5, "methods": ["ibvs", "pcsh"], "tasks": {"t1": [60], "t3": [20]},
               "noise_px": [0.3], "depth_modes": ["true"], "trials": 1, "max_iterations": 300}

@@ -155,6 +155,15 @@ def test_an_episode_whose_marker_is_out_of_view_ends_with_no_features(ros_domain
     assert len(result.features_measured) == 0
 
 
+def test_a_bag_directory_that_cannot_be_created_is_an_error_before_any_node_starts(ros_domain_id, tmp_path):
+    """Recording that cannot happen is refused at start-up (every bag was lost without a word)."""
+    from vs_orchestrator.paths import PathError
+
+    (tmp_path / "bags").write_text("a file\n")
+    with pytest.raises(PathError, match=r"bag_dir \S*bags: is a regular file, not a directory"):
+        run_episode(ImageEpisode("ibvs", "t1", 30.0), timeout_s=30.0, bag_dir=str(tmp_path / "bags"))
+
+
 def test_vs_orchestrate_episode_on_the_image_path(capsys):
     """``vs-orchestrate episode --engine graph --features image``, in lockstep and at a fixed rate:
     the results columns (plus steps_per_s), and the lockstep episode close to the feature loop's."""

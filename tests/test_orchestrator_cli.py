@@ -129,7 +129,8 @@ def test_sweep_unreadable_or_malformed_config(tmp_path, capsys):
     code, _, err = run_cli(capsys, "sweep", "--config", str(bad), "--out", str(tmp_path / "o"))
     assert code == 2 and "not valid YAML" in err
     code, _, err = run_cli(capsys, "sweep", "--config", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o"))
-    assert code == 2 and "cannot read" in err
+    assert code == 2 and f"--config {tmp_path / 'missing.yaml'}: does not exist" in err
+    assert not (tmp_path / "o").exists()
 
 
 def test_calibrate_check_regenerates_the_committed_gains_and_detects_an_edit(tmp_path, capsys):

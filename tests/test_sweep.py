@@ -158,6 +158,9 @@ def test_dask_cluster_and_process_pool_give_identical_results(tmp_path):
     with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        sweep.check_scheduler(cluster.scheduler_address)  # answers as a scheduler
+        with pytest.raises(ValueError, match="answers, but as Worker, not as a Dask scheduler"):
+            sweep.check_scheduler(next(iter(cluster.scheduler_info["workers"])))
         dask = sweep.run_sweep(cfg, tmp_path / "dask", scheduler=cluster.scheduler_address, chunk_size=7,
                                progress=False, log=quiet)
     assert dask.executor.startswith("dask tcp://127.0.0.1")
