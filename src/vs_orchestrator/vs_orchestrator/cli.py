@@ -1,4 +1,9 @@
-"""``vs-orchestrate``: run episodes and sweeps of the paper's experiments, calibrate gains."""
+"""``vs-orchestrate``: run episodes and sweeps of the paper's experiments, calibrate gains.
+
+Exit codes: 0 done; 1 ``calibrate --check`` found a difference; 2 bad input (an argument, a config, a path,
+a scheduler address), one line naming it, before any work starts; 3 an internal error, one line
+(``VS_ORCHESTRATE_DEBUG=1`` shows the traceback); 130 interrupted.
+"""
 
 from __future__ import annotations
 
