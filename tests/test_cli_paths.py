@@ -41,6 +41,8 @@ def shared_world():
 
 components = st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters="/\0"), min_size=1,
                      max_size=8)
+names = components.filter(lambda c: c not in (".", ".."))
+"""A name that is not the directory it is in, nor its parent ("d/./gains.yaml" is "d/gains.yaml")."""
 tails = st.lists(components, max_size=2).map(lambda parts: "".join("/" + p for p in parts))
 long_names = st.builds(lambda c, n: c * n, st.characters(blacklist_categories=("Cs",), blacklist_characters="/\0"),
                        st.integers(NAME_MAX + 1, NAME_MAX + 40))
@@ -58,13 +60,13 @@ bad_output_dirs = st.one_of(*EVERYWHERE, st.sampled_from(["f", "cfg.yaml", "/dev
                             st.builds(lambda t: "/proc/vs-orchestrate-none" + t, tails),
                             st.builds(lambda t: "/sys/vs-orchestrate-none" + t, tails))
 bad_input_files = st.one_of(*EVERYWHERE, st.sampled_from(["d", ".", "/dev/null", "/proc", "loop", "dangling"]),
-                            st.builds(lambda n: "d/" + n, components))
+                            st.builds(lambda n: "d/" + n, names))
 bad_output_files = st.one_of(*EVERYWHERE, st.sampled_from(["d", ".", "/dev/null", "other.yaml", "bad.yaml",
                                                            "binary.yaml", "f", "cfg.yaml", "loop", "dangling"]),
-                             st.builds(lambda n: "d/" + n + "/gains.yaml", components),
-                             st.builds(lambda n: "/proc/" + n.replace(".", "x") + "-vs.yaml", components))
+                             st.builds(lambda n: "d/" + n + "/gains.yaml", names),
+                             st.builds(lambda n: "/proc/vs-" + n + ".yaml", names))
 bad_report_dirs = st.one_of(*EVERYWHERE, st.sampled_from(["f", "d", ".", "/dev/null", "loop", "dangling", "sweep"]),
-                            st.builds(lambda n: "d/" + n, components))
+                            st.builds(lambda n: "d/" + n, names))
 
 
 @settings(max_examples=EXAMPLES)
