@@ -113,7 +113,7 @@ def test_sweep_writes_results_config_and_versions(tmp_path, capsys):
     ({"depth_modes": ["exact"]}, "depth_modes[0]: 'exact' is not allowed; allowed: true, goal, initial"),
     ({"trials": 0}, "trials: 0 is outside"),
     ({"noise_px": "lots"}, "noise_px: expected a non-empty list"),
-    ({"colour": "red"}, "unknown field(s) colour"),
+    ({"colour": "red"}, "unknown field(s) 'colour'"),
 ])
 def test_sweep_bad_config_exit_2_and_no_results(tmp_path, capsys, change, needle):
     out = tmp_path / "out"

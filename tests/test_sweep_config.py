@@ -42,7 +42,8 @@ def test_ablation_derives_a_config_and_round_trips():
 
 @pytest.mark.parametrize("ablations,needle", [
     ({"a": {"interaction": "sideways"}}, "ablations.a.interaction: 'sideways' is not allowed"),
-    ({"a": {"colour": 1}}, "ablations.a: expected a non-empty mapping of interaction, scene, gains, trials"),
+    ({"a": {"colour": 1}}, "ablations.a: unknown field(s) 'colour'; allowed: interaction, scene, gains, trials"),
+    ({"a": {}}, "ablations.a: expected a non-empty mapping of interaction, scene, gains, trials"),
     ({"a/b": {"trials": 2}}, "must be letters, digits"),
     ({"a": {"scene": {"target_size_m": -1}}}, "ablations.a.scene.target_size_m: -1 is outside"),
     ({"a": {"gains": "fast"}}, "ablations.a.gains: 'fast' is not allowed; allowed: uniform"),

@@ -15,6 +15,31 @@ from vs_core import backends
 FOCAL_PX = 780.0
 """Paper section 6: focal length 7.8 mm over 10 um pixels."""
 
+FOCAL_PX_RANGE = (10.0, 1.0e6)
+"""Focal lengths [px] a camera has (docs/spec.md "Bounds of the inputs"): 10 px would be a 1 mm lens over
+100 um pixels, coarser than any imaging sensor; 1e6 px a 1 m lens over 1 um pixels."""
+
+MAX_IMAGE_PX = 65536
+"""Largest image side [px] (the largest sensors are about 20,000 px wide), and the largest distance [px] of a
+principal point from the image origin (docs/spec.md "Bounds of the inputs")."""
+
+
+def check_intrinsics(fx: float, fy: float, cx: float = 0.0, cy: float = 0.0, width: int = 0, height: int = 0) -> None:
+    """ValueError naming the first intrinsic that no camera has: fx, fy [px] in ``FOCAL_PX_RANGE``; cx, cy
+    [px] within ``MAX_IMAGE_PX`` of the image origin; width, height [px] integers in [0, ``MAX_IMAGE_PX``]
+    (0: no image edge, as the simulator's camera). Non-finite values are refused by name too."""
+    low, high = FOCAL_PX_RANGE
+    for name, value in (("fx", fx), ("fy", fy)):
+        if not low <= value <= high:  # also False for NaN
+            raise ValueError(f"camera intrinsics: {name} = {value!r} px is outside [{low:g}, {high:g}] px")
+    for name, value in (("cx", cx), ("cy", cy)):
+        if not abs(value) <= MAX_IMAGE_PX:
+            raise ValueError(f"camera intrinsics: {name} = {value!r} px is outside "
+                             f"[{-MAX_IMAGE_PX}, {MAX_IMAGE_PX}] px")
+    for name, value in (("width", width), ("height", height)):
+        if not (0 <= value <= MAX_IMAGE_PX and int(value) == value):
+            raise ValueError(f"camera intrinsics: {name} = {value!r} px is not an integer in [0, {MAX_IMAGE_PX}]")
+
 
 def project(X_c: np.ndarray, focal_px: float | np.ndarray = FOCAL_PX) -> np.ndarray:
     """Perspective projection of camera-frame points X_c (..., N, 3) [m] -> pixels (..., N, 2).

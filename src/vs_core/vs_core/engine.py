@@ -23,7 +23,7 @@ from vs_core.camera import project
 from vs_core.control import Goal, LawStatus
 from vs_core.geometry import se3_exp
 from vs_core.halt import Halt, HaltCriteria, Tracker, law_failure_halt, observe
-from vs_core.noise import standard_normal
+from vs_core.noise import check_noise_px, standard_normal
 from vs_core.scene import DEPTH_MODES, Scene, camera_points, depth_estimate
 
 METRICS = (
@@ -128,7 +128,8 @@ def run(
     """Run B episodes of ``law`` (a ``control`` law for ``scene_goal(scene)``) to their halts.
 
     start_poses (B, 4, 4) T_wc in the goal frame; seeds (B,) uint64 noise streams
-    (``noise.episode_seed``); noise_px (B,) standard deviation [px] on u and v of every point;
+    (``noise.episode_seed``); noise_px (B,) standard deviation [px] on u and v of every point, in
+    [0, ``noise.MAX_NOISE_PX``];
     depth_mode one of ``scene.DEPTH_MODES``; dt the duration of one iteration in the twist's
     time unit.
     """
@@ -137,9 +138,7 @@ def run(
         raise ValueError(f"start_poses must have shape (B, 4, 4), got {start_poses.shape}")
     B = start_poses.shape[0]
     seeds = np.broadcast_to(np.asarray(seeds, dtype=np.uint64), (B,))
-    noise_px = np.broadcast_to(np.asarray(noise_px, dtype=float), (B,))
-    if np.any(~np.isfinite(noise_px) | (noise_px < 0)):
-        raise ValueError("noise_px must be finite and non-negative")
+    noise_px = np.broadcast_to(check_noise_px(noise_px), (B,))
     if depth_mode not in DEPTH_MODES:
         raise ValueError(f"depth mode must be one of {DEPTH_MODES}, got {depth_mode!r}")
 

@@ -59,9 +59,14 @@ def law_failure_halt(status: np.ndarray) -> np.ndarray:
     return out
 
 
+MAX_ITERATIONS = 1_000_000
+"""Largest ``max_iterations`` and ``steady_iterations`` (docs/spec.md "Bounds of the inputs"): a million
+measurements is 8.7 hours of servoing at 32 Hz; the steady window is a ring of that many errors per episode."""
+
+
 @dataclass(frozen=True)
 class HaltCriteria:
-    """Thresholds of the halt criteria, in pixels, metres and iterations."""
+    """Thresholds of the halt criteria, in pixels, metres and iterations (iterations at most ``MAX_ITERATIONS``)."""
 
     success_px: float = 1.0
     steady_iterations: int = 5
@@ -77,8 +82,8 @@ class HaltCriteria:
                 raise ValueError(f"HaltCriteria.{name} must be positive, got {v!r}")
         for name in ("steady_iterations", "max_iterations"):
             v = getattr(self, name)
-            if int(v) != v or v < 1:
-                raise ValueError(f"HaltCriteria.{name} must be a positive integer, got {v!r}")
+            if not (1 <= v <= MAX_ITERATIONS and int(v) == v):
+                raise ValueError(f"HaltCriteria.{name} must be an integer in [1, {MAX_ITERATIONS}], got {v!r}")
 
 
 def mean_point_error(f: np.ndarray, f_star: np.ndarray) -> np.ndarray:

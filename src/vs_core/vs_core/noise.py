@@ -13,9 +13,23 @@ import hashlib
 
 import numpy as np
 
+MAX_NOISE_PX = 100.0
+"""Largest noise standard deviation [px] (docs/spec.md "Bounds of the inputs"): about twice the target's
+image at the goal (56 px), where the features no longer say anything about the pose."""
+
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
+
+
+def check_noise_px(noise_px) -> np.ndarray:
+    """``noise_px`` (any shape) [px] as a float array; ValueError naming the first value outside
+    [0, ``MAX_NOISE_PX``] (NaN and inf included)."""
+    noise_px = np.asarray(noise_px, dtype=float)
+    bad = ~((noise_px >= 0.0) & (noise_px <= MAX_NOISE_PX))
+    if bad.any():
+        raise ValueError(f"noise_px = {float(noise_px[bad].flat[0])!r} px is outside [0, {MAX_NOISE_PX:g}] px")
+    return noise_px
 
 
 def episode_seed(base_seed: int, method: str, task: str, value: float, noise_px: float, depth_mode: str, trial: int) -> int:

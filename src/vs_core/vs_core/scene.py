@@ -12,10 +12,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vs_core.camera import FOCAL_PX, project
+from vs_core.camera import FOCAL_PX, FOCAL_PX_RANGE, MAX_IMAGE_PX, project
 from vs_core.geometry import invert_pose, transform_points
 
 DEPTH_MODES = ("true", "goal", "initial")
+
+TARGET_SIZE_M_RANGE = (1e-3, 100.0)
+"""Sides [m] of a target a camera servos on (docs/spec.md "Bounds of the inputs"): from a 1 mm fiducial
+to a 100 m structure."""
+GOAL_DEPTH_M_RANGE = (1e-2, 1e3)
+"""Goal distances [m] from the camera to the target plane: from a 1 cm close-up to 1 km."""
+GOAL_IMAGE_PX_RANGE = (1.0, float(MAX_IMAGE_PX))
+"""Side [px] of the target's image at the goal, ``focal_px * target_size_m / goal_depth_m``: at least a
+pixel, and within the largest sensor."""
 
 
 @dataclass(frozen=True)
@@ -27,10 +36,17 @@ class Scene:
     goal_depth_m: float = 1.4
 
     def __post_init__(self) -> None:
-        for name in ("focal_px", "target_size_m", "goal_depth_m"):
+        """ValueError naming the field when a value is outside what a camera sees (its ``*_RANGE``)."""
+        for name, (low, high), unit in (("focal_px", FOCAL_PX_RANGE, "px"), ("target_size_m", TARGET_SIZE_M_RANGE, "m"),
+                                        ("goal_depth_m", GOAL_DEPTH_M_RANGE, "m")):
             value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"Scene.{name} must be a positive finite number, got {value!r}")
+            if not low <= value <= high:  # also False for NaN
+                raise ValueError(f"Scene.{name} = {value!r} {unit} is outside [{low:g}, {high:g}] {unit}")
+        low, high = GOAL_IMAGE_PX_RANGE
+        side = self.focal_px * self.target_size_m / self.goal_depth_m
+        if not low <= side <= high:
+            raise ValueError(f"Scene: the target's image at the goal, focal_px * target_size_m / goal_depth_m = "
+                             f"{side:g} px, is outside [{low:g}, {high:g}] px")
 
     @property
     def target_points(self) -> np.ndarray:

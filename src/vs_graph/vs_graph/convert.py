@@ -16,7 +16,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Twist
 from sensor_msgs.msg import CameraInfo
 
-from vs_core.camera import core_to_image, image_to_core
+from vs_core.camera import check_intrinsics, core_to_image, image_to_core
 from vs_core.halt import HaltCriteria
 
 NS_PER_S = 1_000_000_000
@@ -58,6 +58,7 @@ class Intrinsics:
                 raise ValueError(f"camera intrinsics: {name} = {value!r} is not finite")
         if self.fx <= 0 or self.fy <= 0:
             raise ValueError(f"camera intrinsics: fx and fy must be > 0 px, got fx={self.fx!r}, fy={self.fy!r}")
+        check_intrinsics(self.fx, self.fy, self.cx, self.cy)
 
     @classmethod
     def from_msg(cls, msg: CameraInfo) -> "Intrinsics":
@@ -204,7 +205,7 @@ def halt_criteria(msg) -> HaltCriteria:
     ``msg``: the message, or a mapping of its fields (an EpisodeInfo read from a bag; a field it
     lacks, as in a bag older than the field, takes the default). A threshold of 0 selects the default
     (StartEpisode.srv); ValueError naming the field when a threshold is negative or not finite, or
-    max_iterations is not a positive integer."""
+    an iteration count is outside HaltCriteria's range."""
     get = msg.get if isinstance(msg, Mapping) else lambda name: getattr(msg, name, None)
     default = HaltCriteria()
     values = {}

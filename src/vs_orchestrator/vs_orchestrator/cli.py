@@ -21,7 +21,7 @@ from vs_core.scene import DEPTH_MODES, Scene
 from vs_core.tasks import TASKS, get_task
 
 from vs_orchestrator import batch
-from vs_orchestrator.config import ENGINES, ConfigError, Episode, load
+from vs_orchestrator.config import ENGINES, LIMITS, ConfigError, Episode, load
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -32,6 +32,45 @@ GRAPH_CHUNK = 32
 
 class UsageError(ValueError):
     """Bad command-line input: reported on one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line, ``vs-orchestrate episode: error: argument --seed: ...``, exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (--help for usage)\n")
+
+
+def bounded(limit: str):
+    """An argparse type: the argument as a number within ``config.LIMITS[limit]``, else an error naming
+    the bound (so every numeric flag is refused before anything runs, whatever the engine)."""
+    bound = LIMITS[limit]
+
+    def number(text: str) -> int | float:
+        try:
+            return bound.parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    return number
+
+
+def check_arguments(args) -> None:
+    """The checks of what one flag's bound (its argparse type) cannot see, before anything runs:
+    ``episode --value`` within its task's range, what ``--features image`` allows. UsageError naming
+    the argument."""
+    if args.command != "episode":
+        return
+    try:
+        get_task(args.task).check(np.array(args.value))
+    except ValueError as exc:
+        raise UsageError(f"--value: {exc}") from None
+    if args.features == "image":
+        if args.engine != "graph":
+            raise UsageError("--features image runs the node graph: add --engine graph")
+        if args.noise != 0 or args.trial != 0:
+            raise UsageError("--features image: features come from images; use --image-noise [grey levels] "
+                             "instead of --noise, and no --trial")
 
 
 def _versions() -> dict:
@@ -78,13 +117,6 @@ def _graph_runner(out: Path | None = None):
 
 def _image_episode(args, value: float) -> dict:
     """--features image: one episode through the camera and detector nodes (vs_orchestrator.image_loop)."""
-    if args.engine != "graph":
-        raise UsageError("--features image runs the node graph: add --engine graph")
-    if args.noise != 0 or args.trial != 0:
-        raise UsageError("--features image: features come from images; use --image-noise [grey levels] "
-                         "instead of --noise, and no --trial")
-    if args.image_noise < 0 or args.blur < 0 or args.rate <= 0:
-        raise UsageError("--image-noise and --blur must be >= 0, --rate > 0")
     from vs_orchestrator import image_loop
 
     return image_loop.episode_row(args.method, args.task, value, args.depth, args.interaction, args.seed,
@@ -94,11 +126,7 @@ def _image_episode(args, value: float) -> dict:
 def cmd_episode(args) -> int:
     _check_engine(args.engine)
     spec = get_task(args.task)
-    value = spec.check(np.array(args.value)).item()
-    if args.noise < 0:
-        raise UsageError(f"--noise must be >= 0 px, got {args.noise}")
-    if args.trial < 0 or args.seed < 0:
-        raise UsageError("--seed and --trial must be >= 0")
+    value = float(args.value)  # within the task's range (check_arguments)
     ep = Episode(args.method, args.task, value, float(args.noise), args.depth, args.trial)
     if args.features == "image":  # simulator -> camera images -> marker detector -> controller (image_loop)
         row = _image_episode(args, value)
@@ -139,8 +167,6 @@ def cmd_sweep(args) -> int:
     cfg = load(args.config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {args.workers}")
     graph = args.engine == "graph"
     engine = {"runner": _graph_runner(out)} if graph else {}
     run = sweep.run_sweep(cfg, out, workers=args.workers, scheduler=args.scheduler,
@@ -168,8 +194,6 @@ def cmd_sweep(args) -> int:
 def cmd_report(args) -> int:
     from vs_report import report
 
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {args.workers}")
     out = Path(args.dir)
     if not (out / "config.yaml").exists():
         raise UsageError(f"{out}: no config.yaml; not a sweep directory (run `vs-orchestrate sweep` first)")
@@ -199,28 +223,34 @@ def cmd_calibrate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vs-orchestrate", description=__doc__)
+    p = _Parser(prog="vs-orchestrate", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
     e = sub.add_parser("episode", help="run one episode and print its metrics")
     e.add_argument("--method", required=True, choices=list(LAWS))
     e.add_argument("--task", required=True, choices=list(TASKS))
-    e.add_argument("--value", required=True, type=float, help="task value (deg for t1, t3, t4; m for t2)")
-    e.add_argument("--noise", type=float, default=0.0, help="noise standard deviation [px]")
+    e.add_argument("--value", required=True, type=float, help="task value, within the task's range (deg for t1, t3, "
+                                                              "t4; m for t2)")
+    e.add_argument("--noise", type=bounded("noise_px"), default=0.0,
+                   help=f"noise standard deviation, {LIMITS['noise_px']}")
     e.add_argument("--depth", default="true", choices=DEPTH_MODES)
     e.add_argument("--interaction", default="current", choices=INTERACTIONS)
-    e.add_argument("--seed", type=int, default=0, help="base seed")
-    e.add_argument("--trial", type=int, default=0)
-    e.add_argument("--max-iterations", type=int, default=300)
+    e.add_argument("--seed", type=bounded("seed"), default=0, help=f"base seed, {LIMITS['seed']}")
+    e.add_argument("--trial", type=bounded("trial"), default=0, help=f"trial index, {LIMITS['trial']}")
+    e.add_argument("--max-iterations", type=bounded("max_iterations"), default=300,
+                   help=f"halt at this measurement at the latest, {LIMITS['max_iterations']}")
     e.add_argument("--engine", default="batch", choices=ENGINES)
     e.add_argument("--features", default="sim", choices=("sim", "image"),
                    help="with --engine graph: features from the simulator, or from rendered camera images "
                         "through the marker detector node")
     e.add_argument("--fixed-rate", action="store_true",
                    help="--features image: the simulator at a fixed rate on the wall clock instead of lockstep")
-    e.add_argument("--rate", type=float, default=32.0, help="--features image: measurement rate [Hz]")
-    e.add_argument("--image-noise", type=float, default=0.0, help="--features image: pixel noise [grey levels]")
-    e.add_argument("--blur", type=float, default=0.0, help="--features image: optical blur sigma [px]")
+    e.add_argument("--rate", type=bounded("rate_hz"), default=32.0,
+                   help=f"--features image: measurement rate, {LIMITS['rate_hz']}")
+    e.add_argument("--image-noise", type=bounded("image_noise"), default=0.0,
+                   help=f"--features image: pixel noise, {LIMITS['image_noise']}")
+    e.add_argument("--blur", type=bounded("blur_px"), default=0.0,
+                   help=f"--features image: optical blur sigma, {LIMITS['blur_px']}")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=cmd_episode)
 
@@ -229,9 +259,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--config", required=True)
     s.add_argument("--out", required=True, help="output directory DIR; rerunning into it resumes the sweep")
     s.add_argument("--engine", default="batch", choices=ENGINES)
-    s.add_argument("--workers", type=int, help="processes of the local pool (default: every core; 1 = in-process)")
+    s.add_argument("--workers", type=bounded("workers"),
+                   help=f"processes of the local pool, {LIMITS['workers']} (default: every core; 1 = in-process)")
     s.add_argument("--scheduler", help="Dask scheduler address (tcp://host:port): run the chunks on that cluster")
-    s.add_argument("--chunk-size", type=int, help="episodes per unit of work (default: from the grid and workers)")
+    s.add_argument("--chunk-size", type=bounded("chunk_size"),
+                   help=f"episodes per unit of work, {LIMITS['chunk_size']} (default: from the grid and workers)")
     s.add_argument("--restart", action="store_true", help="discard results stored in DIR instead of resuming")
     s.add_argument("--no-report", action="store_true",
                    help="store the results, trajectories and ablations, but write no report (`vs-orchestrate report "
@@ -242,7 +274,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("report", help="rebuild DIR/report.md and .html from the results stored in DIR (runs nothing)")
     r.add_argument("dir")
-    r.add_argument("--workers", type=int, help="processes for rendering figures (default: every core)")
+    r.add_argument("--workers", type=bounded("workers"),
+                   help=f"processes for rendering figures, {LIMITS['workers']} (default: every core)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_report)
 
@@ -260,6 +293,7 @@ def main(argv: list[str] | None = None) -> int:
     from vs_orchestrator.sweep import SweepInterrupted
 
     try:
+        check_arguments(args)
         return args.func(args)
     except SweepInterrupted as exc:
         print(f"vs-orchestrate {args.command}: {exc}", file=sys.stderr)

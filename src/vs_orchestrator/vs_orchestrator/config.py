@@ -1,22 +1,31 @@
-"""Sweep configuration: a YAML file validated into a grid of episodes.
+"""Sweep configuration: a YAML file validated into a grid of episodes, and the bounds of every number.
 
-Every error names the field, what it got and what is allowed (``ConfigError``).
+Every error names the field, what it got and what is allowed (``ConfigError``). ``LIMITS`` are the
+bounds of the numbers of a config and of the command line (docs/spec.md "Bounds of the inputs"); the
+ones of the camera model, the noise and the halt criteria are vs_core's, so the nodes refuse the same
+values.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import itertools
+import math
 import re
+import reprlib
 from dataclasses import asdict, dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from vs_core.camera import FOCAL_PX_RANGE
 from vs_core.control import INTERACTIONS, LAWS
-from vs_core.halt import HaltCriteria
-from vs_core.scene import DEPTH_MODES, Scene
+from vs_core.halt import MAX_ITERATIONS, HaltCriteria
+from vs_core.noise import MAX_NOISE_PX
+from vs_core.scene import DEPTH_MODES, GOAL_DEPTH_M_RANGE, TARGET_SIZE_M_RANGE, Scene
 from vs_core.tasks import TASKS
 
 ENGINES = ("batch", "graph")
@@ -24,9 +33,122 @@ PAPER_METHODS = ("ibvs", "2.5d", "kd", "pcsh")
 ABLATION_FIELDS = ("interaction", "scene", "gains", "trials")
 ABLATION_GAINS = ("uniform",)
 
+MAX_TRIALS = 1_000_000
+"""Trials per noisy cell."""
+MAX_SEED = 2**63 - 1
+"""Largest base seed: results.csv's seed column is a signed 64-bit integer (the messages' uint64 holds it)."""
+MAX_EPISODES = 5_000_000
+"""Largest grid of a sweep or of an ablation (15 times the paper's 332,028 episodes); the grid's episode
+list and its results table each take about 140 bytes per episode."""
+MAX_TASK_VALUES = 10_000
+"""Values per task in a config (the paper's grids have 15 to 20)."""
+MAX_WORKERS = 1024
+"""Processes of a local pool."""
+RATE_HZ_RANGE = (0.1, 10_000.0)
+"""Measurement rates [Hz] of a camera: a frame every 10 s to the 10 kHz of high-speed cameras."""
+MAX_CONFIG_BYTES = 1 << 20
+"""Largest config file [bytes] (the paper's is about 1 KiB)."""
 
 class ConfigError(ValueError):
     """A configuration field that is missing, of the wrong type or out of range."""
+
+
+_SHOW = reprlib.Repr()
+_SHOW.maxstring = _SHOW.maxother = _SHOW.maxlong = 40
+
+
+def show(value) -> str:
+    """``repr(value)`` cut to a few dozen characters (a config value in a one-line message)."""
+    return _SHOW.repr(value)
+
+
+def _number_text(x: float) -> str:
+    """``x`` for a message: integers in full (also whole floats below 1e16), other numbers as ``%g``."""
+    if isinstance(x, int):
+        return str(x)
+    return str(int(x)) if x.is_integer() and abs(x) < 1e16 else f"{x:g}"
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The values a number may take: finite, in [low, high] (low excluded when ``open_low``), an integer
+    when ``integer``, in ``unit``."""
+
+    low: float
+    high: float
+    unit: str = ""
+    integer: bool = False
+    open_low: bool = False
+
+    def interval(self) -> str:
+        """E.g. ``[1, 1000000]``, ``[0, 100] px``, ``> 0``."""
+        unit = f" {self.unit}" if self.unit else ""
+        if math.isinf(self.high):
+            return f"{'>' if self.open_low else '>='} {_number_text(self.low)}{unit}"
+        return f"{'(' if self.open_low else '['}{_number_text(self.low)}, {_number_text(self.high)}]{unit}"
+
+    def __str__(self) -> str:
+        """E.g. ``an integer in [1, 1000000]``, ``a number in [0, 100] px``, ``a number > 0``."""
+        return f"{'an integer' if self.integer else 'a number'}{'' if math.isinf(self.high) else ' in'} {self.interval()}"
+
+    def convert(self, value, text: str | None = None) -> int | float:
+        """``value`` (int or float, numpy's too; never a bool) as int or float; ValueError saying why not,
+        quoting ``text`` (what the user wrote, when it was parsed from text) or ``value``."""
+        shown = show(value) if text is None else show(text.strip())[1:-1]  # a number's text: no quotes
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ValueError(f"expected {self}, got {shown}")
+        if isinstance(value, (float, np.floating)) and not math.isfinite(value):
+            raise ValueError(f"{shown} is not finite; expected {self}")
+        if self.integer and isinstance(value, (float, np.floating)) and not float(value).is_integer():
+            raise ValueError(f"expected {self}, got {shown}")
+        number = int(value) if self.integer else float(value)
+        if not ((self.low < number) if self.open_low else (self.low <= number)) or not number <= self.high:
+            raise ValueError(f"{shown} is {'not ' + str(self) if math.isinf(self.high) else 'outside ' + self.interval()}")
+        return number
+
+    def parse(self, text: str) -> int | float:
+        """The number written ``text`` (an integer in decimal digits when ``integer``), within the bound;
+        ValueError saying why not."""
+        try:
+            value = int(text, 10) if self.integer else float(text)
+        except ValueError:  # also an integer of more digits than Python converts
+            raise ValueError(f"{show(text)} is not {self}") from None
+        return self.convert(value, text)
+
+    def check(self, field_name: str, value) -> int | float:
+        """``convert(value)``, or ConfigError naming ``field_name``."""
+        try:
+            return self.convert(value)
+        except ValueError as exc:
+            raise ConfigError(f"{field_name}: {exc}") from None
+
+
+def _node_bound(package: str, resource: str, name: str, unit: str) -> Bound:
+    """The bound of a node parameter from the node's specification file (what vs_graph.params enforces)."""
+    rule = yaml.safe_load(resources.files(package).joinpath(resource).read_text())[name]["validation"]
+    return Bound(rule.get("ge", rule.get("gt", -math.inf)), rule.get("le", math.inf), unit, open_low="gt" in rule)
+
+
+LIMITS: dict[str, Bound] = {
+    "trials": Bound(1, MAX_TRIALS, integer=True),
+    "trial": Bound(0, MAX_TRIALS - 1, integer=True),
+    "seed": Bound(0, MAX_SEED, integer=True),
+    "max_iterations": Bound(1, MAX_ITERATIONS, integer=True),
+    "noise_px": Bound(0.0, MAX_NOISE_PX, "px"),
+    "focal_px": Bound(*FOCAL_PX_RANGE, "px"),
+    "target_size_m": Bound(*TARGET_SIZE_M_RANGE, "m"),
+    "goal_depth_m": Bound(*GOAL_DEPTH_M_RANGE, "m"),
+    "step": Bound(0.0, math.inf, open_low=True),
+    "workers": Bound(1, MAX_WORKERS, integer=True),
+    "chunk_size": Bound(1, MAX_EPISODES, integer=True),
+    "rate_hz": Bound(*RATE_HZ_RANGE, "Hz"),
+    "image_noise": _node_bound("vs_sim", "camera_parameters.yaml", "noise_sigma", "grey levels"),
+    "blur_px": _node_bound("vs_sim", "camera_parameters.yaml", "blur_sigma_px", "px"),
+}
+"""The bound of every number of a config and of the command line, by quantity (docs/spec.md "Bounds of the
+inputs"): a base seed, a trial index, iterations, noise [px], the scene, a task step (in the task's unit),
+worker processes, episodes per chunk, a measurement rate, image noise [grey levels] and blur [px] (the camera
+node's own bounds)."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +218,21 @@ class SweepConfig:
     def criteria(self) -> HaltCriteria:
         return HaltCriteria(max_iterations=self.max_iterations)
 
+    @property
+    def n_episodes(self) -> int:
+        """``len(self.episodes())``, from the axes' sizes (nothing allocated)."""
+        noisy = sum(1 for n in self.noise_px if n > 0)
+        per_value = len(self.noise_px) - noisy + noisy * self.trials
+        return len(self.methods) * len(self.depth_modes) * sum(len(v) for v in self.tasks.values()) * per_value
+
+    def grid_text(self) -> str:
+        """The grid's size as a product of its axes, e.g. ``4 methods x 3 depth modes x 34 task values x
+        (1 noise-free + 2 noisy x 10 trials) = 8,568 episodes``."""
+        noisy = sum(1 for n in self.noise_px if n > 0)
+        return (f"{len(self.methods)} methods x {len(self.depth_modes)} depth modes x "
+                f"{sum(len(v) for v in self.tasks.values())} task values x ({len(self.noise_px) - noisy} noise-free + "
+                f"{noisy} noisy x {self.trials} trials) = {self.n_episodes:,} episodes")
+
     def episodes(self) -> list[Episode]:
         """The grid in a fixed order; noise-free cells have one trial (they are deterministic)."""
         out = []
@@ -134,7 +271,7 @@ def _choice(field_name: str, value, allowed) -> str:
     if value is True and "true" in allowed:  # YAML reads a bare `true` as a boolean
         value = "true"
     if not isinstance(value, str) or value not in allowed:
-        raise ConfigError(f"{field_name}: {value!r} is not allowed; allowed: {', '.join(allowed)}")
+        raise ConfigError(f"{field_name}: {show(value)} is not allowed; allowed: {', '.join(allowed)}")
     return value
 
 
@@ -145,116 +282,181 @@ def _method(field_name: str, value) -> str:
     return _choice(field_name, value, tuple(LAWS))
 
 
+def _mapping(field_name: str, raw, allowed) -> dict:
+    """``raw`` (None: empty), a mapping whose keys are among ``allowed``; ConfigError naming the first other."""
+    raw = {} if raw is None else raw
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{field_name}: expected a mapping of {', '.join(allowed)}; got {show(raw)}")
+    unknown = sorted(map(str, set(raw) - set(allowed)))
+    if unknown:
+        raise ConfigError(f"{field_name}: unknown field(s) {', '.join(map(show, unknown))}; allowed: {', '.join(allowed)}")
+    return raw
+
+
 def _scene(field_name: str, raw, base: Scene) -> Scene:
-    allowed = ("focal_px", "target_size_m", "goal_depth_m")
-    if not isinstance(raw, dict) or set(raw) - set(allowed):
-        raise ConfigError(f"{field_name}: expected a mapping with {', '.join(allowed)}; got {raw!r}")
-    return dataclasses.replace(base, **{k: _number(f"{field_name}.{k}", v, 1e-9) for k, v in raw.items()})
+    raw = _mapping(field_name, raw, ("focal_px", "target_size_m", "goal_depth_m"))
+    values = {k: LIMITS[k].check(f"{field_name}.{k}", v) for k, v in raw.items()}
+    try:
+        return dataclasses.replace(base, **values)
+    except ValueError as exc:  # the combination (the target's image at the goal)
+        raise ConfigError(f"{field_name}: {exc}") from None
 
 
 def _ablations(raw, base: Scene) -> tuple[Ablation, ...]:
     if not isinstance(raw, dict):
-        raise ConfigError(f"ablations: expected a mapping of name to overrides, got {raw!r}")
+        raise ConfigError(f"ablations: expected a mapping of name to overrides, got {show(raw)}")
     out = []
     for name, spec in raw.items():
-        where = f"ablations.{name}"
         if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
-            raise ConfigError(f"ablations: name {name!r} must be letters, digits, '_', '.' or '-' (a directory name)")
-        if not isinstance(spec, dict) or not spec or set(spec) - set(ABLATION_FIELDS):
-            raise ConfigError(f"{where}: expected a non-empty mapping of {', '.join(ABLATION_FIELDS)}; got {spec!r}")
+            raise ConfigError(f"ablations: name {show(name)} must be letters, digits, '_', '.' or '-' (a directory name)")
+        where = f"ablations.{name}"
+        if not isinstance(spec, dict) or not spec:
+            raise ConfigError(f"{where}: expected a non-empty mapping of {', '.join(ABLATION_FIELDS)}; got {show(spec)}")
+        _mapping(where, spec, ABLATION_FIELDS)
         out.append(Ablation(
             name,
             interaction=(_choice(f"{where}.interaction", spec["interaction"], INTERACTIONS)
                          if "interaction" in spec else None),
             scene=_scene(f"{where}.scene", spec["scene"], base) if "scene" in spec else None,
             gains=_choice(f"{where}.gains", spec["gains"], ABLATION_GAINS) if "gains" in spec else None,
-            trials=_number(f"{where}.trials", spec["trials"], 1, 1e6, integer=True) if "trials" in spec else None,
+            trials=LIMITS["trials"].check(f"{where}.trials", spec["trials"]) if "trials" in spec else None,
         ))
     return tuple(out)
 
 
-def _number(field_name: str, value, low=-np.inf, high=np.inf, integer=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{field_name}: expected a number, got {value!r}")
-    if integer and int(value) != value:
-        raise ConfigError(f"{field_name}: expected an integer, got {value!r}")
-    if not (low <= value <= high) or not np.isfinite(value):
-        raise ConfigError(f"{field_name}: {value!r} is outside [{low:g}, {high:g}]")
-    return int(value) if integer else float(value)
-
-
 def _list(field_name: str, value) -> list:
     if not isinstance(value, list) or not value:
-        raise ConfigError(f"{field_name}: expected a non-empty list, got {value!r}")
+        raise ConfigError(f"{field_name}: expected a non-empty list, got {show(value)}")
     return value
 
 
+def _unique(field_name: str, values: tuple) -> tuple:
+    if len(set(values)) != len(values):
+        repeated = sorted((v for v, n in collections.Counter(values).items() if n > 1), key=str)
+        raise ConfigError(f"{field_name}: duplicate entries {', '.join(map(show, repeated))}")
+    return values
+
+
 def _task_values(task: str, spec) -> tuple[float, ...]:
+    """The values of ``tasks.<task>``: ``default``, a list, or a range {start, stop, step} of at most
+    MAX_TASK_VALUES values (counted before any is made)."""
     t = TASKS[task]
     where = f"tasks.{task}"
+    values_bound = Bound(t.low, t.high, t.unit)
     if spec == "default":
         return tuple(float(v) for v in t.default_values())
     if isinstance(spec, dict):
-        unknown = set(spec) - {"start", "stop", "step"}
-        if unknown or set(spec) != {"start", "stop", "step"}:
-            raise ConfigError(f"{where}: a range needs exactly start, stop, step; got {sorted(spec)}")
-        start, stop = (_number(f"{where}.{k}", spec[k], t.low, t.high) for k in ("start", "stop"))
-        step = _number(f"{where}.step", spec["step"], 1e-9)
-        n = int(np.floor((stop - start) / step + 1e-9)) + 1
-        if n < 1:
+        if set(spec) != {"start", "stop", "step"}:
+            raise ConfigError(f"{where}: a range needs exactly start, stop, step; got {', '.join(sorted(map(show, spec)))}")
+        start, stop = (values_bound.check(f"{where}.{k}", spec[k]) for k in ("start", "stop"))
+        step = LIMITS["step"].check(f"{where}.step", spec["step"])
+        if stop < start:
             raise ConfigError(f"{where}: stop {stop:g} is below start {start:g}")
+        count = (stop - start) / step + 1  # a float: inf for a step too small to count with
+        if not count < MAX_TASK_VALUES + 1:
+            raise ConfigError(f"{where}.step: {step!r} {t.unit} gives {count:.3g} values from {start:g} to {stop:g} "
+                              f"{t.unit}; at most {MAX_TASK_VALUES} per task")
+        n = int(np.floor((stop - start) / step + 1e-9)) + 1
         return tuple(float(v) for v in np.round(start + step * np.arange(n), 10))
     values = _list(where, spec)
-    return tuple(_number(f"{where}[{i}]", v, t.low, t.high) for i, v in enumerate(values))
+    if len(values) > MAX_TASK_VALUES:
+        raise ConfigError(f"{where}: {len(values)} values; at most {MAX_TASK_VALUES} per task")
+    return _unique(where, tuple(values_bound.check(f"{where}[{i}]", v) for i, v in enumerate(values)))
+
+
+def _name(raw) -> str:
+    name = raw.get("name", "sweep")
+    if isinstance(name, bool) or not isinstance(name, (str, int)) or not 0 < len(str(name)) <= 100 \
+            or not str(name).isprintable():
+        raise ConfigError(f"name: expected a one-line text of 1 to 100 characters, got {show(name)}")
+    return str(name)
+
+
+KNOWN_FIELDS = ("name", "methods", "tasks", "noise_px", "depth_modes", "trials", "base_seed", "interaction",
+                "max_iterations", "scene", "ablations")
+REQUIRED_FIELDS = ("methods", "tasks", "noise_px", "depth_modes", "trials")
+
+
+def _check_grid_sizes(cfg: SweepConfig) -> None:
+    """ConfigError when the grid, or an ablation's, has more than MAX_EPISODES episodes."""
+    for where, c in (("", cfg), *((f"ablations.{a.name}.trials: ", cfg.ablation(a.name)) for a in cfg.ablations)):
+        if c.n_episodes > MAX_EPISODES:
+            raise ConfigError(f"{where}methods x depth_modes x tasks x noise_px x trials: {c.grid_text()}; "
+                              f"at most {MAX_EPISODES:,} (docs/spec.md \"Bounds of the inputs\")")
 
 
 def parse(raw) -> SweepConfig:
     """A validated SweepConfig from the YAML mapping ``raw``."""
     if not isinstance(raw, dict):
-        raise ConfigError(f"config: expected a mapping at the top level, got {type(raw).__name__}")
-    known = {"name", "methods", "tasks", "noise_px", "depth_modes", "trials", "base_seed", "interaction",
-             "max_iterations", "scene", "ablations"}
-    unknown = sorted(set(raw) - known)
+        got = "an empty file" if raw is None else f"a {type(raw).__name__}"
+        raise ConfigError(f"expected a mapping (of {', '.join(REQUIRED_FIELDS)}, ...) at the top level, got {got}")
+    unknown = sorted(map(str, set(raw) - set(KNOWN_FIELDS)))
     if unknown:
-        raise ConfigError(f"config: unknown field(s) {', '.join(unknown)}; allowed: {', '.join(sorted(known))}")
-    for required in ("methods", "tasks", "noise_px", "depth_modes", "trials"):
+        raise ConfigError(f"unknown field(s) {', '.join(map(show, unknown))}; allowed: {', '.join(sorted(KNOWN_FIELDS))}")
+    for required in REQUIRED_FIELDS:
         if required not in raw:
-            raise ConfigError(f"{required}: missing (required fields: methods, tasks, noise_px, depth_modes, trials)")
-    methods = tuple(_method(f"methods[{i}]", m) for i, m in enumerate(_list("methods", raw["methods"])))
+            raise ConfigError(f"{required}: missing (required fields: {', '.join(REQUIRED_FIELDS)})")
+    methods = _unique("methods", tuple(_method(f"methods[{i}]", m) for i, m in enumerate(_list("methods", raw["methods"]))))
     if not isinstance(raw["tasks"], dict) or not raw["tasks"]:
-        raise ConfigError(f"tasks: expected a mapping of task to values, got {raw['tasks']!r}")
+        raise ConfigError(f"tasks: expected a mapping of task to values, got {show(raw['tasks'])}")
     tasks = {_choice("tasks", t, tuple(TASKS)): _task_values(t, v) for t, v in raw["tasks"].items()}
-    noise = tuple(_number(f"noise_px[{i}]", n, 0.0, 100.0) for i, n in enumerate(_list("noise_px", raw["noise_px"])))
-    depths = tuple(_choice(f"depth_modes[{i}]", d, DEPTH_MODES) for i, d in enumerate(_list("depth_modes", raw["depth_modes"])))
-    scene = _scene("scene", raw.get("scene", {}) or {}, Scene())
-    ablations = _ablations(raw.get("ablations", {}) or {}, scene)
-    for name, values in (("methods", methods), ("noise_px", noise), ("depth_modes", depths)):
-        if len(set(values)) != len(values):
-            raise ConfigError(f"{name}: duplicate entries in {list(values)}")
-    return SweepConfig(
+    noise = _unique("noise_px", tuple(LIMITS["noise_px"].check(f"noise_px[{i}]", n)
+                                      for i, n in enumerate(_list("noise_px", raw["noise_px"]))))
+    depths = _unique("depth_modes", tuple(_choice(f"depth_modes[{i}]", d, DEPTH_MODES)
+                                          for i, d in enumerate(_list("depth_modes", raw["depth_modes"]))))
+    scene = _scene("scene", raw.get("scene"), Scene())
+    cfg = SweepConfig(
         methods=methods,
         tasks=tasks,
         noise_px=noise,
         depth_modes=depths,
-        trials=_number("trials", raw["trials"], 1, 1e6, integer=True),
-        base_seed=_number("base_seed", raw.get("base_seed", 0), 0, 2**63 - 1, integer=True),
+        trials=LIMITS["trials"].check("trials", raw["trials"]),
+        base_seed=LIMITS["seed"].check("base_seed", raw.get("base_seed", 0)),
         interaction=_choice("interaction", raw.get("interaction", "current"), INTERACTIONS),
-        max_iterations=_number("max_iterations", raw.get("max_iterations", 300), 1, 1e6, integer=True),
+        max_iterations=LIMITS["max_iterations"].check("max_iterations", raw.get("max_iterations", 300)),
         scene=scene,
-        name=str(raw.get("name", "sweep")),
-        ablations=ablations,
+        name=_name(raw),
+        ablations=_ablations({} if raw.get("ablations") is None else raw["ablations"], scene),
     )
+    _check_grid_sizes(cfg)
+    return cfg
+
+
+def _read_text(path: Path) -> str:
+    """The text of the config file ``path``; ConfigError when it cannot be read, is larger than
+    MAX_CONFIG_BYTES or is not UTF-8."""
+    try:
+        with path.open("rb") as fh:
+            data = fh.read(MAX_CONFIG_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(f"cannot read ({exc.strerror or exc})") from None
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"larger than {MAX_CONFIG_BYTES // 1024} KiB; not a sweep config")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"not a text file (byte 0x{data[exc.start]:02x} at offset {exc.start} is not UTF-8); "
+                          "a sweep config is YAML text") from None
+
+
+def _yaml(text: str):
+    """The YAML document ``text``; ConfigError on one line (where and what) when it is not YAML."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ConfigError(f"not valid YAML{where}: {' '.join(str(exc.problem or exc.context).split())}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"not valid YAML: {' '.join(str(exc).split())}") from None
+    except RecursionError:
+        raise ConfigError("not valid YAML for a config: nested too deeply") from None
 
 
 def load(path: Path | str) -> SweepConfig:
+    """The SweepConfig of the YAML file ``path``; ConfigError naming the file and the field otherwise."""
     path = Path(path)
     try:
-        raw = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc})") from None
-    try:
-        return parse(raw)
+        return parse(_yaml(_read_text(path)))
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None

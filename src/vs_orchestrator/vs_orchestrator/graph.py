@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
+import numpy as np
 import yaml
 
 from vs_core.engine import METRICS
@@ -41,7 +42,7 @@ from vs_core.halt import Halt, HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
 
-from vs_graph import domains
+from vs_graph import cdr, domains
 from vs_graph.runtime import PROFILES_ENV, discovery_profile
 from vs_orchestrator.config import Episode
 
@@ -243,6 +244,28 @@ def died_row(ep: Episode, base_seed: int) -> dict:
     return row
 
 
+def start_request(index: int, ep: Episode, base_seed: int, criteria: HaltCriteria):
+    """The StartEpisode request of episode ``index``; ValueError naming the first integer field whose type
+    cannot hold its value (the message's serialisation would wrap it: a trial 2^32 would run as trial 0)."""
+    from vs_interfaces.srv import StartEpisode
+
+    c = criteria
+    fields = dict(episode=index, method=ep.method, task=ep.task, value=float(ep.value), noise_px=float(ep.noise_px),
+                  depth_mode=ep.depth_mode, trial=int(ep.trial), base_seed=int(base_seed),
+                  seed=episode_seed(base_seed, ep.method, ep.task, ep.value, ep.noise_px, ep.depth_mode, ep.trial),
+                  max_iterations=int(c.max_iterations), success_px=float(c.success_px),
+                  steady_iterations=int(c.steady_iterations), steady_px=float(c.steady_px),
+                  retreat_m=float(c.retreat_m), fov_px=float(c.fov_px))
+    for name, kind in StartEpisode.Request.get_fields_and_field_types().items():
+        dtype = cdr.PRIMITIVES.get(kind)
+        if dtype is not None and dtype.kind in "iu":
+            info = np.iinfo(dtype)
+            if not info.min <= fields[name] <= info.max:
+                raise ValueError(f"episode {index} ({ep.method} {ep.task} {ep.value:g}): StartEpisode.{name} = "
+                                 f"{fields[name]} does not fit its {kind} field [{info.min}, {info.max}]")
+    return StartEpisode.Request(**fields)
+
+
 class _Worker:
     def __init__(self, run: "_Run", index: int, domain: int):
         self.run, self.index, self.domain = run, index, domain
@@ -338,18 +361,8 @@ class _Worker:
     # --- episodes ---
 
     def _run_episode(self, index: int, ep: Episode) -> dict:
-        from vs_interfaces.srv import StartEpisode
-
         r = self.run
-        c = r.criteria
-        seed = episode_seed(r.base_seed, ep.method, ep.task, ep.value, ep.noise_px, ep.depth_mode, ep.trial)
-        request = StartEpisode.Request(episode=index, method=ep.method, task=ep.task, value=float(ep.value),
-                                       noise_px=float(ep.noise_px), depth_mode=ep.depth_mode, trial=int(ep.trial),
-                                       base_seed=int(r.base_seed), seed=seed,
-                                       max_iterations=int(r.criteria.max_iterations), success_px=float(c.success_px),
-                                       steady_iterations=int(c.steady_iterations), steady_px=float(c.steady_px),
-                                       retreat_m=float(c.retreat_m), fov_px=float(c.fov_px))
-        response = self._call(self.start_client, request, "start_episode")
+        response = self._call(self.start_client, r.requests[index], "start_episode")
         if not response.accepted:
             raise GraphError(f"episode {index} ({ep}): the simulator refused it: {response.message}")
         self._event("running", index=index)
@@ -479,8 +492,10 @@ class _Worker:
 # --- the run ----------------------------------------------------------------------------------------
 
 class _Run:
-    def __init__(self, episodes, base_seed, scene, criteria, interaction, gains_path, options: GraphOptions, log):
-        self.episodes, self.base_seed, self.scene, self.criteria = list(episodes), int(base_seed), scene, criteria
+    def __init__(self, episodes, requests, base_seed, scene, criteria, interaction, gains_path, options: GraphOptions,
+                 log):
+        self.episodes, self.requests, self.base_seed = list(episodes), requests, int(base_seed)
+        self.scene, self.criteria = scene, criteria
         self.interaction, self.gains_path, self.options, self.log = interaction, gains_path, options, log
         self.episode_timeout_s = options.episode_timeout_s or (30.0 + 0.05 * criteria.max_iterations)
         self.queue = _Queue(self.episodes)
@@ -516,7 +531,8 @@ def run_episodes(
     if not episodes:
         return []
     workers = max(1, min(int(options.workers), len(episodes)))
-    # Fail early, in this thread, when something is not installed.
+    # Fail early, in this thread, on a number a message cannot carry and when something is not installed.
+    requests = [start_request(i, ep, base_seed, criteria) for i, ep in enumerate(episodes)]
     for package, name in (("vs_sim", "sim_node"), ("vs_metrics", "metrics_node")):
         executable(package, name)
     for method in {ep.method for ep in episodes}:
@@ -524,7 +540,7 @@ def run_episodes(
     # Quick discovery for this process's participants too, unless Fast DDS was loaded already.
     os.environ.setdefault(PROFILES_ENV, discovery_profile())
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    run = _Run(episodes, base_seed, scene, criteria, interaction, gains_path, options, log)
+    run = _Run(episodes, requests, base_seed, scene, criteria, interaction, gains_path, options, log)
     domains, locks = claim_domains(workers, options.domains)
     threads = [threading.Thread(target=_Worker(run, i, d).main, name=f"graph-worker-{i}", daemon=True)
                for i, d in enumerate(domains)]

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from vs_core.camera import FOCAL_PX, core_to_image, image_to_core
+from vs_core.camera import FOCAL_PX, check_intrinsics, core_to_image, image_to_core
 from vs_core.geometry import invert_pose
 from vs_core.marker import Marker
 from vs_core.scene import Scene
@@ -63,6 +63,7 @@ class Sensor:
                 raise ValueError(f"Sensor.{name} must be finite [px], got {value!r}")
         if self.fx <= 0 or self.fy <= 0:
             raise ValueError(f"Sensor.fx and Sensor.fy must be > 0 px, got {self.fx!r}, {self.fy!r}")
+        check_intrinsics(self.fx, self.fy, self.cx, self.cy, self.width, self.height)
 
     @classmethod
     def centred(cls, width: int = 1024, height: int = 1024, focal_px: float = FOCAL_PX) -> "Sensor":

@@ -22,11 +22,12 @@ from vs_interfaces.msg import EpisodeInfo, EpisodeProgress, FeaturePoints
 from vs_interfaces.srv import StartEpisode
 
 from vs_core.engine import measure, measurement_noise, move
+from vs_core.noise import check_noise_px
 from vs_core.scene import DEPTH_MODES, Scene
 from vs_core.tasks import get_task, start_pose
 from vs_graph import cdr, contract, wire
 from vs_graph.convert import Intrinsics, fill_points, halt_criteria, period_ns, quaternion_from_matrix, to_stamp
-from vs_graph.params import declare, load_spec
+from vs_graph.params import ParameterError, declare, load_spec
 from vs_graph.runtime import run_node
 
 SPECS = load_spec("vs_sim", "parameters.yaml")
@@ -66,7 +67,10 @@ class SimNode(Node):
     def __init__(self, name: str = "sim_node", **node_kwargs):
         super().__init__(name, **node_kwargs)
         self.cfg = cfg = declare(self, SPECS)
-        self.scene = Scene(cfg["focal_px"], cfg["target_size_m"], cfg["goal_depth_m"])
+        try:
+            self.scene = Scene(cfg["focal_px"], cfg["target_size_m"], cfg["goal_depth_m"])
+        except ValueError as exc:  # a camera no one has (vs_core.scene's bounds)
+            raise ParameterError(f"parameters focal_px, target_size_m, goal_depth_m: {exc}") from None
         self.rate_hz = cfg["rate_hz"]
         self.dt = 1.0 / self.rate_hz
         self.dt_ns = period_ns(self.rate_hz)
@@ -118,8 +122,7 @@ class SimNode(Node):
             return response
         try:
             value = float(get_task(request.task).check(np.array(request.value)))
-            if not (np.isfinite(request.noise_px) and request.noise_px >= 0):
-                raise ValueError(f"noise_px must be finite and >= 0, got {request.noise_px!r}")
+            check_noise_px(request.noise_px)
             if request.depth_mode not in DEPTH_MODES:
                 raise ValueError(f"depth_mode {request.depth_mode!r} is not one of {', '.join(DEPTH_MODES)}")
             if request.max_iterations < 1:
