@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from vs_core.engine import RESULT_COLUMNS
+from vs_core.halt import HaltCriteria
 from vs_orchestrator.cli import main
 
 pytestmark = pytest.mark.system
@@ -130,6 +131,24 @@ def test_sweep_unreadable_or_malformed_config(tmp_path, capsys):
     assert code == 2 and "not valid YAML" in err
     code, _, err = run_cli(capsys, "sweep", "--config", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o"))
     assert code == 2 and "cannot read" in err
+
+
+def test_graph_engine_refuses_an_integer_its_start_request_would_wrap(tmp_path):
+    """Before anything starts: no node, no domain, no log or bag directory (a trial 2^32 ran as trial 0)."""
+    from vs_orchestrator import graph
+    from vs_orchestrator.config import Episode
+
+    events = []
+    options = graph.GraphOptions(bag_dir=tmp_path / "bags", log_dir=tmp_path / "logs",
+                                 on_event=lambda *event: events.append(event))
+    ep = Episode("pcsh", "t1", 90.0, 0.0, "true", 0)
+    for episodes, base_seed, field in (([ep, Episode("pcsh", "t1", 90.0, 0.0, "true", 2**32)], 0, "trial"),
+                                       ([Episode("pcsh", "t1", 90.0, 0.0, "true", -1)], 0, "trial"),
+                                       ([ep], 2**64, "base_seed")):
+        with pytest.raises(ValueError, match=rf"StartEpisode\.{field} = -?[0-9]+ does not fit its uint(32|64) field"):
+            graph.run_episodes(episodes, base_seed, options=options)
+    assert events == [] and list(tmp_path.iterdir()) == []
+    assert graph.start_request(7, ep, 2**64 - 1, HaltCriteria(max_iterations=10**6)).trial == 0
 
 
 def test_calibrate_check_regenerates_the_committed_gains_and_detects_an_edit(tmp_path, capsys):

@@ -333,6 +333,12 @@ def test_a_repeated_start_request_is_answered_without_starting_the_episode_again
     ({"noise_px": -1.0}, "noise_px"),
     ({"depth_mode": "estimated"}, "depth_mode"),
     ({"max_iterations": 0}, "max_iterations"),
+    # Values no camera or episode has (docs/spec.md "Bounds of the inputs"): refused, never run to inf or NaN.
+    ({"noise_px": 1e308}, "noise_px = 1e+308 px is outside [0, 100] px"),
+    ({"noise_px": float("nan")}, "noise_px = nan"),
+    ({"value": float("nan")}, "outside its range"),
+    ({"max_iterations": 2**32 - 1}, "max_iterations must be an integer in [1, 1000000]"),
+    ({"steady_iterations": 2**32 - 1}, "steady_iterations must be an integer in [1, 1000000]"),
 ])
 def test_bad_start_requests_are_refused(rig, fields, words):
     r = rig(lockstep=True)

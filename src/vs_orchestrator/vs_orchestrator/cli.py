@@ -161,10 +161,10 @@ def _figure_bar(args):
 
 def cmd_sweep(args) -> int:
     _check_engine(args.engine)
+    cfg = load(args.config)
     from vs_report import report, tables
     from vs_orchestrator import sweep
 
-    cfg = load(args.config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     graph = args.engine == "graph"

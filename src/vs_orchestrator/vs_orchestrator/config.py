@@ -388,7 +388,9 @@ def _check_grid_sizes(cfg: SweepConfig) -> None:
 def parse(raw) -> SweepConfig:
     """A validated SweepConfig from the YAML mapping ``raw``."""
     if not isinstance(raw, dict):
-        got = "an empty file" if raw is None else f"a {type(raw).__name__}"
+        kinds = {type(None): "an empty file", list: "a list", str: "a text", int: "a number", float: "a number",
+                 bool: "a boolean"}
+        got = kinds.get(type(raw), type(raw).__name__)
         raise ConfigError(f"expected a mapping (of {', '.join(REQUIRED_FIELDS)}, ...) at the top level, got {got}")
     unknown = sorted(map(str, set(raw) - set(KNOWN_FIELDS)))
     if unknown:
@@ -441,8 +443,8 @@ def _read_text(path: Path) -> str:
 
 def _yaml(text: str):
     """The YAML document ``text``; ConfigError on one line (where and what) when it is not YAML."""
-    try:
-        return yaml.safe_load(text)
+    try:  # libyaml when there: fast, and it stops at a nesting depth of 1000 (Python's parser recurses)
+        return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
