@@ -44,8 +44,6 @@ def run(argv, cwd):
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             code = cli.main(list(argv))
-    except SystemExit as exc:  # argparse's exit (its errors and --help)
-        code = exc.code
     finally:
         os.chdir(here)
     return code, out.getvalue(), err.getvalue()
@@ -202,10 +200,7 @@ def test_a_refused_graph_engine_command_line_starts_no_node():
         "from vs_orchestrator.cli import main\n"
         "codes = []\n"
         "for extra in json.loads(sys.argv[1]):\n"
-        "    try:\n"
-        "        codes.append(main([*json.loads(sys.argv[2]), *extra]))\n"
-        "    except SystemExit as exc:\n"
-        "        codes.append(exc.code)\n"
+        "    codes.append(main([*json.loads(sys.argv[2]), *extra]))\n"
         "print(json.dumps([codes, sorted(m for m in ('rclpy', 'vs_orchestrator.graph', 'vs_orchestrator.image_loop')\n"
         "                                 if m in sys.modules)]))\n")
     refused = [["--max-iterations", "4294967300"], ["--trial", "4294967296"], ["--seed", str(2**64)],

@@ -70,10 +70,9 @@ def test_episode_bad_values_exit_2(capsys, argv, needle):
 def test_episode_unknown_choice_exit_2_naming_allowed_values(capsys, argv):
     base = {"--method": "ibvs", "--task": "t1", "--value": "30"}
     base.update(dict(zip(argv[::2], argv[1::2])))
-    with pytest.raises(SystemExit) as exc:
-        main(["episode", *[x for kv in base.items() for x in kv]])
-    assert exc.value.code == 2
-    assert "choose from" in capsys.readouterr().err
+    assert main(["episode", *[x for kv in base.items() for x in kv]]) == 2
+    err = capsys.readouterr().err
+    assert "choose from" in err and err.count("\n") == 1
 
 
 def write_config(tmp_path, cfg):

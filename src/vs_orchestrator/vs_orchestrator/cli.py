@@ -289,7 +289,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0), or a bad argument (2; its one-line error is printed)
+        return int(exc.code or 0)
     from vs_orchestrator.sweep import SweepInterrupted
 
     try:
