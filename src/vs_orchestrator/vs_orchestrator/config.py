@@ -49,6 +49,7 @@ RATE_HZ_RANGE = (0.1, 10_000.0)
 MAX_CONFIG_BYTES = 1 << 20
 """Largest config file [bytes] (the paper's is about 1 KiB)."""
 
+
 class ConfigError(ValueError):
     """A configuration field that is missing, of the wrong type or out of range."""
 
