@@ -438,8 +438,8 @@ def _read_text(path: Path) -> str:
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"not a text file (byte 0x{data[exc.start]:02x} at offset {exc.start} is not UTF-8); "
-                          "a sweep config is YAML text") from None
+        raise ConfigError(f"not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); a sweep config is "
+                          "YAML text in UTF-8") from None
 
 
 def _yaml(text: str):
