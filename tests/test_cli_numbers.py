@@ -11,7 +11,6 @@ import io
 import json
 import math
 import os
-import subprocess
 import sys
 import tracemalloc
 from pathlib import Path
@@ -193,26 +192,24 @@ def test_sweep_refuses_workers_0_before_creating_its_out_directory(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_refused_graph_engine_command_line_starts_no_node():
-    """The checks run before anything that starts a node: rclpy is never imported (a fresh interpreter)."""
-    probe = (
-        "import json, sys\n"
-        "from vs_orchestrator.cli import main\n"
-        "codes = []\n"
-        "for extra in json.loads(sys.argv[1]):\n"
-        "    codes.append(main([*json.loads(sys.argv[2]), *extra]))\n"
-        "print(json.dumps([codes, sorted(m for m in ('rclpy', 'vs_orchestrator.graph', 'vs_orchestrator.image_loop')\n"
-        "                                 if m in sys.modules)]))\n")
-    refused = [["--max-iterations", "4294967300"], ["--trial", "4294967296"], ["--seed", str(2**64)],
-               ["--noise", "1e308"], ["--value", "1e400"], ["--value", "300"],
-               ["--features", "image", "--rate", "0"], ["--features", "image", "--blur", "nan"],
-               ["--features", "image", "--noise", "0.5"]]
-    res = subprocess.run([sys.executable, "-c", probe, json.dumps(refused), json.dumps(GRAPH_EPISODE)],
-                         capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    codes, imported = json.loads(res.stdout.splitlines()[-1])
-    assert codes == [2] * len(refused) and imported == []
-    assert len(res.stderr.splitlines()) == len(refused) and "Traceback" not in res.stderr
+REFUSED_GRAPH_ARGUMENTS = [["--max-iterations", "4294967300"], ["--trial", "4294967296"], ["--seed", str(2**64)],
+                           ["--noise", "1e308"], ["--value", "1e400"], ["--value", "300"],
+                           ["--features", "image", "--rate", "0"], ["--features", "image", "--blur", "nan"],
+                           ["--features", "image", "--noise", "0.5"]]
+
+
+@pytest.mark.parametrize("extra", REFUSED_GRAPH_ARGUMENTS, ids=[" ".join(e) for e in REFUSED_GRAPH_ARGUMENTS])
+def test_a_refused_graph_engine_command_line_starts_no_node(monkeypatch, tmp_path, extra):
+    """The checks run before anything that starts a node: with rclpy and the graph engine's modules made
+    unimportable, a refused command line still exits 2 (an import of either would raise ImportError)."""
+    import vs_orchestrator
+
+    for module in ("rclpy", "vs_orchestrator.graph", "vs_orchestrator.image_loop"):
+        monkeypatch.setitem(sys.modules, module, None)
+        monkeypatch.delattr(vs_orchestrator, module.rpartition(".")[2], raising=False)
+    code, out, err = run([*GRAPH_EPISODE, *extra], tmp_path)
+    assert_refused(code, out, err, extra[-2])
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_argparse_errors_are_one_line_naming_the_argument(tmp_path):
