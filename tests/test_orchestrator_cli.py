@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from vs_core.engine import RESULT_COLUMNS
+from vs_core.halt import HaltCriteria
 from vs_orchestrator.cli import main
 
 pytestmark = pytest.mark.system
@@ -69,10 +70,9 @@ def test_episode_bad_values_exit_2(capsys, argv, needle):
 def test_episode_unknown_choice_exit_2_naming_allowed_values(capsys, argv):
     base = {"--method": "ibvs", "--task": "t1", "--value": "30"}
     base.update(dict(zip(argv[::2], argv[1::2])))
-    with pytest.raises(SystemExit) as exc:
-        main(["episode", *[x for kv in base.items() for x in kv]])
-    assert exc.value.code == 2
-    assert "choose from" in capsys.readouterr().err
+    assert main(["episode", *[x for kv in base.items() for x in kv]]) == 2
+    err = capsys.readouterr().err
+    assert "choose from" in err and err.count("\n") == 1
 
 
 def write_config(tmp_path, cfg):
@@ -113,7 +113,7 @@ def test_sweep_writes_results_config_and_versions(tmp_path, capsys):
     ({"depth_modes": ["exact"]}, "depth_modes[0]: 'exact' is not allowed; allowed: true, goal, initial"),
     ({"trials": 0}, "trials: 0 is outside"),
     ({"noise_px": "lots"}, "noise_px: expected a non-empty list"),
-    ({"colour": "red"}, "unknown field(s) colour"),
+    ({"colour": "red"}, "unknown field(s) 'colour'"),
 ])
 def test_sweep_bad_config_exit_2_and_no_results(tmp_path, capsys, change, needle):
     out = tmp_path / "out"
@@ -131,6 +131,24 @@ def test_sweep_unreadable_or_malformed_config(tmp_path, capsys):
     code, _, err = run_cli(capsys, "sweep", "--config", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o"))
     assert code == 2 and f"--config {tmp_path / 'missing.yaml'}: does not exist" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_graph_engine_refuses_an_integer_its_start_request_would_wrap(tmp_path):
+    """Before anything starts: no node, no domain, no log or bag directory (a trial 2^32 ran as trial 0)."""
+    from vs_orchestrator import graph
+    from vs_orchestrator.config import Episode
+
+    events = []
+    options = graph.GraphOptions(bag_dir=tmp_path / "bags", log_dir=tmp_path / "logs",
+                                 on_event=lambda *event: events.append(event))
+    ep = Episode("pcsh", "t1", 90.0, 0.0, "true", 0)
+    for episodes, base_seed, field in (([ep, Episode("pcsh", "t1", 90.0, 0.0, "true", 2**32)], 0, "trial"),
+                                       ([Episode("pcsh", "t1", 90.0, 0.0, "true", -1)], 0, "trial"),
+                                       ([ep], 2**64, "base_seed")):
+        with pytest.raises(ValueError, match=rf"StartEpisode\.{field} = -?[0-9]+ does not fit its uint(32|64) field"):
+            graph.run_episodes(episodes, base_seed, options=options)
+    assert events == [] and list(tmp_path.iterdir()) == []
+    assert graph.start_request(7, ep, 2**64 - 1, HaltCriteria(max_iterations=10**6)).trial == 0
 
 
 def test_calibrate_check_regenerates_the_committed_gains_and_detects_an_edit(tmp_path, capsys):
