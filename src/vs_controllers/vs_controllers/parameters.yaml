@@ -8,15 +8,16 @@ control_rate_hz:
   description: >-
     Rate of the feature stream, i.e. of the control steps. A law's per-iteration twist times this rate
     is the published twist in m/s and rad/s; the simulator integrates over 1 / rate.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 1000.0}
 gains:
   type: double_array
   default: []
   unit: 1/iteration
   description: >-
     Diagonal of the gain matrix Gamma in the order Tx, Ty, Tz, wx, wy, wz, per control iteration
-    (the paper's units). Empty: the method's calibrated gains from gains_file.
-  validation: {size: [0, 6], ge: 0.0}
+    (the paper's units). Empty: the method's calibrated gains from gains_file. Beyond 2 per iteration the
+    loop diverges even with an exact interaction matrix (each step overshoots the goal by more than the error).
+  validation: {size: [0, 6], ge: 0.0, le: 2.0}
 gains_file:
   type: string
   default: ""
@@ -41,7 +42,7 @@ goal_depth_m:
   unit: m
   description: >-
     Depth of the target at the goal, for depth mode "goal" and for goal features that carry no depth.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 100.0}
 goal_u:
   type: double_array
   default: []
@@ -49,17 +50,19 @@ goal_u:
   description: >-
     Goal features from the parameter file instead of the goal_features topic: image x of each point
     (same convention as FeaturePoints). Empty: take the goal from the latched goal_features topic.
+  validation: {ge: -100000.0, le: 100000.0}
 goal_v:
   type: double_array
   default: []
   unit: px
   description: Image y of each goal point (with goal_u; same length).
+  validation: {ge: -100000.0, le: 100000.0}
 goal_depth:
   type: double_array
   default: []
   unit: m
   description: Depth of each goal point (with goal_u); empty for goal_depth_m at every point.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 100.0}
 max_linear_speed:
   type: double
   default: 0.5
@@ -81,7 +84,7 @@ command_timeout_s:
   description: >-
     Features older than this (their stamp against the node's clock, or no new message for this long)
     are stale: the node publishes one zero twist and a STALE_INPUT status and keeps waiting.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 60.0}
 success_px:
   type: double
   default: 1.0
@@ -89,7 +92,7 @@ success_px:
   description: >-
     Halt: when the mean measured point error falls below this, the node publishes a zero twist and
     HALTED_SUCCESS for the rest of the episode (docs/spec.md success criterion). 0 disables the halt.
-  validation: {ge: 0.0}
+  validation: {ge: 0.0, le: 1000.0}
 output_frame:
   type: string
   default: camera_optical_frame
@@ -110,4 +113,4 @@ log_throttle_s:
   default: 1.0
   unit: s
   description: At most one log line per this period for rejected (malformed or stale) input.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 3600.0}

@@ -24,6 +24,7 @@ TARGET_ITERATIONS = 30
 TOLERANCE = 1e-4
 GAIN_RANGE = (1e-3, 2.0)
 GAINS_FILE = "gains.yaml"
+MAX_GAINS_FILE_BYTES = 1 << 20
 
 
 def displacement(dof: str) -> np.ndarray:
@@ -89,13 +90,40 @@ def default_gains_path() -> Path:
 
 
 def load_gains(method: str, path: Path | str | None = None) -> np.ndarray:
-    """Gains (6,) of ``method`` from the committed file (or ``path``), in DOFS order."""
+    """Gains (6,) of ``method`` from the committed file (or ``path``), in DOFS order.
+
+    OSError when the file cannot be read; ValueError (one line naming the file) when it is not a
+    regular file of at most MAX_GAINS_FILE_BYTES, not YAML, or not a table {method: {dof: gain}} with
+    finite, non-negative gains for ``method``."""
     path = Path(path) if path is not None else default_gains_path()
-    table = yaml.safe_load(path.read_text())
+    if path.exists() and not path.is_file():  # a directory, a FIFO or a device would block or never end
+        raise ValueError(f"{path}: not a regular file")
+    if path.exists() and path.stat().st_size > MAX_GAINS_FILE_BYTES:
+        raise ValueError(f"{path}: {path.stat().st_size} bytes, more than a gains file's {MAX_GAINS_FILE_BYTES}")
+    try:
+        table = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        where = getattr(exc, "problem_mark", None)
+        line = f" at line {where.line + 1}" if where is not None else ""
+        raise ValueError(f"{path}: not YAML{line}: {getattr(exc, 'problem', None) or exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text file (not UTF-8)") from None
+    if not isinstance(table, dict):
+        raise ValueError(f"{path}: not a gains table (a mapping method -> {{{', '.join(DOFS)}}}), "
+                         f"got {type(table).__name__}")
     if method not in table:
-        raise ValueError(f"{path}: no gains for method {method!r} (has {', '.join(table)}); run `vs-orchestrate calibrate`")
+        raise ValueError(f"{path}: no gains for method {method!r} (has {', '.join(map(str, table))}); "
+                         "run `vs-orchestrate calibrate`")
     row = table[method]
+    if not isinstance(row, dict):
+        raise ValueError(f"{path}: gains of {method!r} are not a mapping {{{', '.join(DOFS)}}}")
     missing = [d for d in DOFS if d not in row]
     if missing:
         raise ValueError(f"{path}: gains of {method!r} lack {', '.join(missing)}")
-    return control.check_gains(np.array([float(row[d]) for d in DOFS]))
+    values = [row[d] for d in DOFS]
+    if not all(isinstance(g, (int, float)) and not isinstance(g, bool) for g in values):
+        raise ValueError(f"{path}: gains of {method!r} must be numbers, got {values}")
+    try:
+        return control.check_gains(np.array(values, dtype=float))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None

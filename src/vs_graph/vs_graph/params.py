@@ -9,29 +9,34 @@ the allowed range.
 Types: double, int, bool, string, double_array, string_array. Validation rules (all optional; on
 arrays they apply to every element): ``gt``, ``ge``, ``lt``, ``le`` (bounds; ``.inf`` allowed as a
 value only where no upper bound is given), ``one_of`` (allowed values), ``size`` (allowed array
-lengths), ``finite: false`` (allows inf; numbers must be finite otherwise).
+lengths), ``finite: false`` (allows inf; numbers must be finite otherwise). Every numeric parameter
+has a lower and an upper bound (or ``finite: false``) and a unit (tests/test_parameter_properties.py).
+
+Only ``declare`` and ``ParameterSpec.descriptor`` need ROS (imported there): the specifications and
+``check`` are usable without rclpy (the unit tests, ``vs-bag replay``).
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
 import yaml
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.parameter import Parameter
 
 TYPES = {
-    "double": Parameter.Type.DOUBLE,
-    "int": Parameter.Type.INTEGER,
-    "bool": Parameter.Type.BOOL,
-    "string": Parameter.Type.STRING,
-    "double_array": Parameter.Type.DOUBLE_ARRAY,
-    "string_array": Parameter.Type.STRING_ARRAY,
+    "double": "DOUBLE",
+    "int": "INTEGER",
+    "bool": "BOOL",
+    "string": "STRING",
+    "double_array": "DOUBLE_ARRAY",
+    "string_array": "STRING_ARRAY",
 }
+"""Spec type -> the name of its rclpy Parameter.Type."""
+_PYTHON_TYPES = {"double": (float, int), "int": (int,), "bool": (bool,), "string": (str,)}
+"""Element type -> the Python types a value of it may have (an int is a double too; a bool is neither)."""
 RULES = ("gt", "ge", "lt", "le", "one_of", "size", "finite")
 
 
@@ -53,7 +58,7 @@ class ParameterSpec:
         parts = []
         for key, sym in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
             if key in v:
-                parts.append(f"{sym} {v[key]:g}")
+                parts.append(f"{sym} {_number(v[key])}")
         if "one_of" in v:
             parts.append("one of " + ", ".join(map(str, v["one_of"])))
         if "size" in v:
@@ -62,38 +67,84 @@ class ParameterSpec:
             parts.append("finite")
         return ", ".join(parts) if parts else "any value"
 
-    def descriptor(self) -> ParameterDescriptor:
+    def descriptor(self):
+        """rcl_interfaces/ParameterDescriptor: read-only, with the description, unit and rule."""
+        from rcl_interfaces.msg import ParameterDescriptor
+
         unit = f" [{self.unit}]" if self.unit else ""
         return ParameterDescriptor(
             name=self.name,
-            type=TYPES[self.type].value,
+            type=_ros_type(self.type).value,
             description=f"{self.description}{unit}",
             additional_constraints=self.rule_text(),
             read_only=True,
         )
 
     def check(self, value: Any) -> Any:
-        """The value, validated (ParameterError otherwise); arrays as tuples."""
+        """The value, validated (ParameterError otherwise); arrays as tuples, doubles as floats."""
         v = self.validation
-        items = list(value) if self.type.endswith("_array") else [value]
+        array = self.type.endswith("_array")
+        if array and not isinstance(value, (list, tuple)):
+            self._fail(value, wrong_type=True)
+        items = list(value) if array else [value]
         if "size" in v and len(items) not in v["size"]:
             self._fail(value)
+        element = self.type.removesuffix("_array")
+        checked = []
         for item in items:
-            if self.type.startswith("double"):
+            if not isinstance(item, _PYTHON_TYPES[element]) or (element != "bool" and isinstance(item, bool)):
+                self._fail(value, wrong_type=True)
+            if element == "double":
+                try:
+                    item = float(item)
+                except OverflowError:  # an int beyond any double
+                    self._fail(value)
                 if math.isnan(item) or (v.get("finite", True) and math.isinf(item)):
                     self._fail(value)
-            if self.type.startswith(("double", "int")):
+            if element in ("double", "int"):
                 if ("gt" in v and not item > v["gt"]) or ("ge" in v and not item >= v["ge"]):
                     self._fail(value)
                 if ("lt" in v and not item < v["lt"]) or ("le" in v and not item <= v["le"]):
                     self._fail(value)
             if "one_of" in v and item not in v["one_of"]:
                 self._fail(value)
-        return tuple(items) if self.type.endswith("_array") else value
+            checked.append(item)
+        return tuple(checked) if array else checked[0]
 
-    def _fail(self, value: Any):
+    def _fail(self, value: Any, wrong_type: bool = False):
+        if wrong_type:
+            raise ParameterError(f"parameter '{self.name}' = {_shown(value)} (of type {type(value).__name__}) is "
+                                 f"invalid: {self.expected()}")
         unit = f" {self.unit}" if self.unit else ""
-        raise ParameterError(f"parameter '{self.name}' = {value!r}{unit} is invalid: must be {self.rule_text()}")
+        raise ParameterError(f"parameter '{self.name}' = {_shown(value)}{unit} is invalid: must be {self.rule_text()}")
+
+    def expected(self) -> str:
+        return f"expected a {self.type} ({self.rule_text()})"
+
+
+def _number(x) -> str:
+    """A bound as written: an int in full, a float in the shortest form (1e+06, 0.25, inf)."""
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def _shown(value: Any) -> str:
+    return _cut(repr(value))
+
+
+def _cut(text: str, limit: int = 80) -> str:
+    """``text`` on one line, cut to ``limit`` characters."""
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+_GIVEN = re.compile(r"to '(.*)' of type '(\w+)'", re.DOTALL)
+"""The value and type an override had, in rclpy's InvalidParameterTypeException text."""
+
+
+def _ros_type(kind: str):
+    from rclpy.parameter import Parameter
+
+    return getattr(Parameter.Type, TYPES[kind])
 
 
 def load_spec(package: str, resource: str) -> dict[str, ParameterSpec]:
@@ -121,15 +172,21 @@ def declare(node, specs: dict[str, ParameterSpec]) -> dict[str, Any]:
     """Declare every parameter of ``specs`` on ``node`` read-only; return their validated values.
 
     Raises ParameterError for a value of the wrong type or outside its rule."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
     values = {}
     for spec in specs.values():
         default = spec.default
         if default is None or (spec.type.endswith("_array") and len(default) == 0):
-            default = TYPES[spec.type]  # statically typed, no value: an empty array unless overridden
+            default = _ros_type(spec.type)  # statically typed, no value: an empty array unless overridden
         try:
             param = node.declare_parameter(spec.name, default, spec.descriptor())
-        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
-            raise ParameterError(f"parameter '{spec.name}': expected a {spec.type} ({spec.rule_text()}); {exc}") from None
+        except InvalidParameterTypeException as exc:
+            given = _GIVEN.search(str(exc))
+            shown = f" = {_cut(given[1])} (of type {given[2].lower()})" if given else ""
+            raise ParameterError(f"parameter '{spec.name}'{shown} is invalid: {spec.expected()}") from None
+        except InvalidParameterValueException as exc:
+            raise ParameterError(f"parameter '{spec.name}': {exc}") from None
         value = param.value
         if value is None:
             value = [] if spec.type.endswith("_array") else None

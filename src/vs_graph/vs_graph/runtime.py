@@ -3,20 +3,29 @@
 ``EventsExecutor.spin()`` is broken in the PyPI wheels (busy loop, ignores shutdown), so every node
 steps ``spin_once`` in a loop that also watches the context and, when started by the orchestrator,
 its parent process (``VS_PARENT_PID``): a node never outlives the orchestrator that started it.
+
+Bad input at start-up (an argument, a ``--params-file``, a parameter) ends the process with exit code
+2 and one line on stderr naming it; an internal error with its traceback and exit code 3.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import signal
 import sys
 import time
+import traceback
+from pathlib import Path
 from typing import Callable
 
 import rclpy
+import yaml
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
 
 from vs_graph.params import ParameterError
 
@@ -69,6 +78,84 @@ class ParentWatch:
         return os.getppid() != self.pid
 
 
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 3
+_RCL_NOISE = re.compile(r"^(failed to initialize rcl|Failed to parse ROS arguments): |, at /\S+:\d+|\. Error: error not set|"
+                        r" Error: Expected lexeme type.*?(?=, at |$)")
+"""What rcl's argument errors add to their message: a prefix, source locations, lexer internals."""
+
+
+class ArgumentError(ValueError):
+    """A command-line argument or a --params-file that the node cannot start with; the message names it."""
+
+
+def params_files(argv: list[str]) -> list[str]:
+    """The paths given to ``--params-file`` in the ``--ros-args`` sections of ``argv`` (rcl's grammar:
+    a section runs from ``--ros-args`` to ``--`` or the end)."""
+    paths, in_ros = [], False
+    for i, arg in enumerate(argv):
+        if arg == "--ros-args":
+            in_ros = True
+        elif arg == "--":
+            in_ros = False
+        elif in_ros and arg == "--params-file" and i + 1 < len(argv):
+            paths.append(argv[i + 1])
+    return paths
+
+
+def check_params_file(path: str) -> None:
+    """ArgumentError naming ``path`` unless it is a file that can be read and parsed as YAML (what rcl
+    needs; it reports the rest: a structure that is not ``node: {ros__parameters: ...}``). A FIFO or a
+    device (``<(...)`` in a shell) is left to rcl to read, once."""
+    where = Path(path)
+    if not where.exists():
+        raise ArgumentError(f"--params-file {path}: no such file")
+    if where.is_dir():
+        raise ArgumentError(f"--params-file {path}: is a directory, not a parameter file")
+    if not where.is_file():
+        return
+    try:
+        yaml.safe_load(where.read_text())
+    except OSError as exc:
+        raise ArgumentError(f"--params-file {path}: cannot be read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ArgumentError(f"--params-file {path}: not a text file (not UTF-8)") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ArgumentError(f"--params-file {path}: not YAML{line}: {getattr(exc, 'problem', None) or exc}") from None
+
+
+def _rcl_argument_error(exc: Exception) -> ArgumentError:
+    """rcl's error for an argument it could not parse, as one line without its source locations."""
+    if isinstance(exc, _rclpy.UnknownROSArgsError):  # its text: the list of them, "['--x', '--y']"
+        unknown = re.findall(r"'([^']*)'", str(exc)) or [str(exc)]
+        return ArgumentError(f"unknown ROS argument(s) {' '.join(unknown)}: allowed after --ros-args are -p name:=value, "
+                             "--params-file FILE, -r from:=to, --log-level LEVEL, -e ENCLAVE")
+    text = " ".join(_RCL_NOISE.sub("", str(exc)).split())
+    return ArgumentError(text)
+
+
+def start_context(argv: list[str]) -> Context:
+    """An initialised Context for the command line ``argv`` (program name first, as sys.argv); ArgumentError
+    naming what is wrong when an argument or a params file is, before or as rcl parses them."""
+    for path in params_files(argv):
+        check_params_file(path)
+    try:
+        extra = remove_ros_args(argv)[1:]  # parses them as rclpy.init does, without its log line on an error
+    except (_rclpy.RCLError, _rclpy.UnknownROSArgsError) as exc:
+        raise _rcl_argument_error(exc) from None
+    if extra:
+        raise ArgumentError(f"unexpected argument(s) {' '.join(extra)}: a node takes only ROS arguments "
+                            "(--ros-args -p name:=value, --params-file FILE, -r from:=to)")
+    context = Context()
+    try:
+        rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    except (_rclpy.RCLError, _rclpy.UnknownROSArgsError) as exc:
+        raise _rcl_argument_error(exc) from None
+    return context
+
+
 def _profiler(name: str):
     """With VS_PROFILE_DIR set, profile the node (cProfile) and return what writes <dir>/<name>-<pid>.prof."""
     where = os.environ.get("VS_PROFILE_DIR")
@@ -90,22 +177,23 @@ def _profiler(name: str):
 def run_node(make_node: Callable[[Context], object], args: list[str] | None = None, name: str = "node") -> int:
     """Run the node ``make_node(context)`` until SIGINT, SIGTERM, shutdown or the parent's exit.
 
-    Returns the process exit code: 0 after a clean shutdown, 2 when a parameter is invalid (the
-    message names it). The node's ``close()`` (if any) runs before it is destroyed. SIGINT and
-    SIGTERM only set a flag that the loop sees after the current callback (rclpy's own handlers
-    raise KeyboardInterrupt inside whatever callback runs, which the executor then logs as fatal).
+    ``args``: the command line, program name first (None: sys.argv). Returns the process exit code: 0
+    after a clean shutdown; 2 when an argument, a params file or a parameter is invalid (one line on
+    stderr names it and its bound); 3 after an internal error (its traceback). The node's ``close()``
+    (if any) runs before it is destroyed. SIGINT and SIGTERM only set a flag that the loop sees after
+    the current callback (rclpy's own handlers raise KeyboardInterrupt inside whatever callback runs,
+    which the executor then logs as fatal).
     DDS discovery stays on this host unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise (export
     SUBNET to reach a camera or an arm on another machine).
     """
     os.environ.setdefault(DISCOVERY_RANGE_ENV, "LOCALHOST")
     stop = []
     previous = {sig: signal.signal(sig, lambda signum, frame: stop.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
-    context = Context()
-    rclpy.init(args=sys.argv if args is None else args, context=context,
-               signal_handler_options=SignalHandlerOptions.NO)
+    context = None
     node = executor = None
     code = 0
     try:
+        context = start_context(list(sys.argv if args is None else args))
         node = make_node(context)
         executor = make_executor(context)
         executor.add_node(node)
@@ -115,11 +203,15 @@ def run_node(make_node: Callable[[Context], object], args: list[str] | None = No
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         if profile is not None:
             profile()
-    except ParameterError as exc:
-        print(f"{name}: {exc}", file=sys.stderr)
-        code = 2
+    except (ArgumentError, ParameterError) as exc:
+        print(f"{name}: {' '.join(str(exc).split())}", file=sys.stderr)
+        code = EXIT_BAD_INPUT
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception as exc:  # noqa: BLE001 - a node's bug: its traceback, and an exit code that says so
+        traceback.print_exc()
+        print(f"{name}: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        code = EXIT_INTERNAL
     finally:
         if node is not None:
             close = getattr(node, "close", None)
@@ -129,7 +221,8 @@ def run_node(make_node: Callable[[Context], object], args: list[str] | None = No
             executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        if context is not None:
+            rclpy.try_shutdown(context=context)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code

@@ -10,15 +10,17 @@ marker_dictionary:
 marker_id:
   type: int
   default: 0
-  description: Id of the target marker in the dictionary; any other id is reported as WRONG_ID.
-  validation: {ge: 0}
+  description: >-
+    Id of the target marker in the dictionary (below the dictionary's size); any other id is reported as
+    WRONG_ID.
+  validation: {ge: 0, le: 2319}
 marker_size_m:
   type: double
   default: 0.1
   unit: m
   description: >-
     Side of the marker's outer black square (the target square), for the depth of each corner.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 10.0}
 estimate_depth:
   type: bool
   default: true
@@ -38,7 +40,7 @@ border_margin_px:
   unit: px
   description: >-
     A marker with a corner closer than this to the image border is a partial view: no features.
-  validation: {ge: 0.0}
+  validation: {ge: 0.0, le: 1000.0}
 coordinates:
   type: string
   default: principal_point
@@ -66,4 +68,4 @@ log_throttle_s:
   default: 1.0
   unit: s
   description: At most one log line per this period for images that gave no features.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 3600.0}

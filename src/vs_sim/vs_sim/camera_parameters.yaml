@@ -20,7 +20,7 @@ focal_px:
   description: >-
     Focal length fx = fy (square pixels). Equal to the simulator's focal length for the image loop,
     so that features from images and the simulator's goal features share one pixel scale.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 100000.0}
 principal_point:
   type: double_array
   default: []
@@ -28,7 +28,7 @@ principal_point:
   description: >-
     Principal point (cx, cy) in image coordinates (pixel centres at integers). Empty: the image
     centre ((width - 1) / 2, (height - 1) / 2).
-  validation: {size: [0, 2]}
+  validation: {size: [0, 2], ge: -100000.0, le: 100000.0}
 frame_id:
   type: string
   default: camera_optical_frame
@@ -38,13 +38,13 @@ target_size_m:
   default: 0.1
   unit: m
   description: Side of the target square, printed as the marker's outer black square.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 10.0}
 goal_depth_m:
   type: double
   default: 1.4
   unit: m
   description: Depth of the target at the goal (vs_core.scene.Scene; the world is the goal camera frame).
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 100.0}
 marker_dictionary:
   type: string
   default: DICT_APRILTAG_36h11
@@ -55,8 +55,8 @@ marker_dictionary:
 marker_id:
   type: int
   default: 0
-  description: Id of the printed marker in the dictionary.
-  validation: {ge: 0}
+  description: Id of the printed marker in the dictionary (below the dictionary's size).
+  validation: {ge: 0, le: 2319}
 quiet_zone_cells:
   type: int
   default: 1
@@ -99,7 +99,7 @@ noise_seed:
   type: int
   default: 0
   description: Seed of the pixel noise for frames outside an announced episode.
-  validation: {ge: 0}
+  validation: {ge: 0, le: 9223372036854775807}
 supersampling:
   type: int
   default: 6

@@ -8,7 +8,7 @@ rate_hz:
     Measurement rate. One control step lasts 1 / rate_hz s: the latest twist [m/s, rad/s] is integrated
     over that time with the SE(3) exponential. A power of two (e.g. 32) makes twist * rate / rate exact,
     so a lockstep episode reproduces the batch engine's bit for bit.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 1000.0}
 lockstep:
   type: bool
   default: false
@@ -41,33 +41,33 @@ resend_period_s:
     Lockstep only: republish measurement k, every earlier one not judged yet and the last judged one when
     the twist (or progress) of k has not come after this much wall time (a subscriber discovered late);
     controllers answer them again from a cache and the metrics node keeps the first copy.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 60.0}
 twist_timeout_s:
   type: double
   default: 0.5
   unit: s
   description: >-
     Fixed rate only: a twist received longer ago than this (wall time) is not applied (zero motion).
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 60.0}
 focal_px:
   type: double
   default: 780.0
   unit: px
   description: >-
     Focal length lambda of the simulated square-pixel camera (docs/spec.md; fx = fy in camera_info, cx = cy = 0).
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 100000.0}
 target_size_m:
   type: double
   default: 0.1
   unit: m
   description: Side of the square target.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 10.0}
 goal_depth_m:
   type: double
   default: 1.4
   unit: m
   description: Distance from the goal camera to the target plane.
-  validation: {gt: 0.0}
+  validation: {gt: 0.0, le: 100.0}
 clock_start_s:
   type: double
   default: 1.0
@@ -75,7 +75,7 @@ clock_start_s:
   description: >-
     Lockstep only: /clock published at start-up. Measurement 0 of an episode is one period after the
     previous measurement (or after clock_start_s), so simulated time never goes back.
-  validation: {ge: 0.0}
+  validation: {ge: 0.0, le: 1000000.0}
 camera_frame:
   type: string
   default: camera_optical_frame
