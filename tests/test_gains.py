@@ -1,5 +1,7 @@
 """Gain calibration is code (that the committed file is what it produces: tests/test_orchestrator_cli.py)."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -33,3 +35,39 @@ def test_load_gains_names_the_missing_method(tmp_path):
     p.write_text("ibvs: {Tx: 0.1}\n")
     with pytest.raises(ValueError, match="lack Ty"):
         gains.load_gains("ibvs", p)
+
+
+@pytest.mark.parametrize("text, words", [
+    ("ibvs: [0.1,\n", "not YAML at line 2"),
+    ("", "not a gains table .* got NoneType"),
+    ("- 0.1\n", "not a gains table .* got list"),
+    ("ibvs: 0.1\n", "gains of 'ibvs' are not a mapping"),
+    ("ibvs: {Tx: a, Ty: 0.1, Tz: 0.1, wx: 0.1, wy: 0.1, wz: 0.1}\n", "gains of 'ibvs' must be numbers"),
+    ("ibvs: {Tx: -0.1, Ty: 0.1, Tz: 0.1, wx: 0.1, wy: 0.1, wz: 0.1}\n", "gains must be finite and non-negative"),
+    ("ibvs: {Tx: .nan, Ty: 0.1, Tz: 0.1, wx: 0.1, wy: 0.1, wz: 0.1}\n", "gains must be finite and non-negative"),
+    (b"\xff\xfe\x00ibvs", "not a text file"),
+])
+def test_a_gains_file_that_is_not_a_gains_table_is_one_line_naming_it(tmp_path, text, words):
+    """Each was a traceback from a controller node given it as gains_file (a YAMLError, a TypeError)."""
+    p = tmp_path / "gains.yaml"
+    p.write_bytes(text if isinstance(text, bytes) else text.encode())
+    with pytest.raises(ValueError, match=f"^{re.escape(str(p))}: {words}") as caught:
+        gains.load_gains("ibvs", p)
+    assert "\n" not in str(caught.value)
+
+
+def test_a_gains_file_that_is_not_a_regular_file_or_too_big_is_refused_before_reading(tmp_path):
+    """A directory, a FIFO (reading it would block) or a file over MAX_GAINS_FILE_BYTES."""
+    import os
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for path in (tmp_path, fifo):
+        with pytest.raises(ValueError, match="not a regular file"):
+            gains.load_gains("ibvs", path)
+    big = tmp_path / "big.yaml"
+    big.write_text("#" * (gains.MAX_GAINS_FILE_BYTES + 1))
+    with pytest.raises(ValueError, match="more than a gains file's"):
+        gains.load_gains("ibvs", big)
+    with pytest.raises(FileNotFoundError):
+        gains.load_gains("ibvs", tmp_path / "missing.yaml")

@@ -18,7 +18,7 @@ def parameter_values(overrides: Mapping[str, Any]) -> dict[str, Any]:
     values = {}
     for name, spec in SPECS.items():
         value = overrides.get(name, spec.default)
-        if spec.type.endswith("_array"):
-            value = list(value or [])
+        if spec.type.endswith("_array") and value is None:
+            value = []
         values[name] = spec.check(value)
     return values

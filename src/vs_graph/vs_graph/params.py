@@ -63,8 +63,8 @@ class ParameterSpec:
             parts.append("one of " + ", ".join(map(str, v["one_of"])))
         if "size" in v:
             parts.append("length " + " or ".join(map(str, v["size"])))
-        if self.type in ("double", "double_array") and v.get("finite", True):
-            parts.append("finite")
+        if self.type in ("double", "double_array"):
+            parts.append("finite" if v.get("finite", True) else "inf allowed")
         return ", ".join(parts) if parts else "any value"
 
     def descriptor(self):
