@@ -260,6 +260,20 @@ def test_a_resent_measurement_gets_its_first_answer_without_stepping_the_law():
     np.testing.assert_array_equal(servo.decide(last, last.stamp).twist, fresh.decide(last, last.stamp).twist)
 
 
+def test_a_resent_measurement_after_the_timeout_is_stale_not_answered_from_the_cache():
+    """A repeat of an old message (a stuck driver, a late resend) got its first, moving answer back at any
+    time, and in the node re-armed the watchdog: an old command kept alive for ever."""
+    servo = ready_servo("ibvs")
+    first = features(GOOD_F, GOOD_Z, stamp=T0_NS)
+    moving = servo.decide(first, T0_NS)
+    assert moving.code == ControllerStatus.OK and np.any(moving.twist)
+    timeout_ns = int(parameters()["command_timeout_s"] * 1e9)
+    assert servo.decide(first, T0_NS + timeout_ns).code == ControllerStatus.OK  # still fresh: from the cache
+    late = servo.decide(first, T0_NS + timeout_ns + 1)
+    assert late.resent and late.code == ControllerStatus.STALE_INPUT and not np.any(late.twist)
+    assert "s old" in late.message
+
+
 def test_the_cache_keeps_the_last_answers_only():
     servo = ready_servo("ibvs", depth_mode="goal")
     messages = [features(GOOD_F + 0.01 * k, iteration=k, stamp=T0_NS + k) for k in range(ANSWERS_KEPT + 1)]

@@ -9,7 +9,8 @@ when the two clocks are far apart); malformed -> MALFORMED_INPUT; mean error bel
 with the law's per-iteration twist times ``control_rate_hz`` in m/s and rad/s, scaled down as a whole
 to ``max_linear_speed`` / ``max_angular_speed``. Every code but OK comes with a zero twist. The law
 state resets when ``episode`` changes; a message with the (episode, iteration, stamp) of one of the
-last ``ANSWERS_KEPT`` is answered again from a cache, without stepping the law.
+last ``ANSWERS_KEPT`` is answered again from a cache, without stepping the law, unless it is stale by
+then (a repeated old message never moves the camera again).
 """
 
 from __future__ import annotations
@@ -157,8 +158,9 @@ class Servo:
         clock its stamp is on."""
         key = (features.episode, features.iteration, features.stamp)
         answer = self._answers.get(key)
-        if answer is not None:  # a resent measurement: never step the law twice
-            return replace(answer, resent=True)
+        if answer is not None:  # a resent measurement: never step the law twice, never move on an old one
+            stale = self._stale(features, now_ns)
+            return replace(answer if stale is None else stale, resent=True)
         if features.episode != self._episode:
             self._episode = features.episode
             self._state = _UNSET
@@ -169,18 +171,25 @@ class Servo:
             self._answers.popitem(last=False)
         return answer
 
+    def _stale(self, msg: Features, now_ns: int) -> Decision | None:
+        """STALE_INPUT for features stamped more than command_timeout_s before or after ``now_ns``."""
+        age_ns = now_ns - msg.stamp
+        ahead = now_ns > 0 and -age_ns > self.timeout_ns  # a clock at 0 is sim time before its first /clock
+        if not (age_ns > self.timeout_ns or ahead):
+            return None
+        when = f"{age_ns / 1e9:.3f} s old" if age_ns > 0 else f"stamped {-age_ns / 1e9:.3f} s ahead of this node's clock"
+        text = f"features {when} (command_timeout_s {self.params['command_timeout_s']:g})"
+        if abs(age_ns) > CLOCKS_APART_NS:
+            text += ": the features and this node are on different clocks (use_sim_time on one side only?)"
+        return Decision(ZERO, ControllerStatus.STALE_INPUT, message=text)
+
     def _step(self, msg: Features, now_ns: int) -> Decision:
         if self._law is None:
             return Decision(ZERO, self.readiness, message=WAITING_TEXT[self.readiness])
+        stale = self._stale(msg, now_ns)
+        if stale is not None:
+            return stale
         p = self.params
-        age_ns = now_ns - msg.stamp
-        ahead = now_ns > 0 and -age_ns > self.timeout_ns  # a clock at 0 is sim time before its first /clock
-        if age_ns > self.timeout_ns or ahead:
-            when = f"{age_ns / 1e9:.3f} s old" if age_ns > 0 else f"stamped {-age_ns / 1e9:.3f} s ahead of this node's clock"
-            text = f"features {when} (command_timeout_s {p['command_timeout_s']:g})"
-            if abs(age_ns) > CLOCKS_APART_NS:
-                text += ": the features and this node are on different clocks (use_sim_time on one side only?)"
-            return Decision(ZERO, ControllerStatus.STALE_INPUT, message=text)
         mode = p["depth_mode"]
         x, y, depth = msg.u, msg.v, msg.depth
         need_depth = mode == "true" or (mode == "initial" and self._z_initial is None)
