@@ -38,13 +38,12 @@ GOAL = (*CAMERA.from_core(SCENE.goal_features), SCENE.goal_depths)
 # --- messages ------------------------------------------------------------------------------------------
 
 def stamps(now_ns: int) -> st.SearchStrategy:
-    """Fresh, stale (past), ahead (future), on another clock, and the extremes of builtin_interfaces/Time."""
-    return st.one_of(
-        st.integers(now_ns - TIMEOUT_NS, now_ns + TIMEOUT_NS),
-        st.integers(now_ns - 10**11, now_ns - TIMEOUT_NS - 1),
-        st.integers(now_ns + TIMEOUT_NS + 1, now_ns + 10**11),
-        st.sampled_from([0, 1, -2**31 * 10**9, (2**31 - 1) * 10**9 + 999_999_999]),
-    )
+    """Fresh, stale (past), ahead (future), on another clock, and the extremes of builtin_interfaces/Time.
+
+    Drawn as offsets from ``now_ns`` (the draws do not depend on it, as Hypothesis needs)."""
+    offsets = st.one_of(st.integers(-TIMEOUT_NS, TIMEOUT_NS), st.integers(-10**11, -TIMEOUT_NS - 1),
+                        st.integers(TIMEOUT_NS + 1, 10**11))
+    return offsets.map(lambda d: now_ns + d) | st.sampled_from([0, 1, -2**31 * 10**9, (2**31 - 1) * 10**9 + 999_999_999])
 
 
 @st.composite

@@ -159,3 +159,20 @@ def test_bad_length_prefixes_and_text_are_decode_errors():
     with pytest.raises(cdr.DecodeError, match="ends inside"):
         wire.decode_features(features[:at] + struct.pack("<I", 10**9) + features[at + 4:])
     assert math.isnan(wire.decode_status(wire.encode_status(0, "", 0, 0, "", 0, 0, math.nan, "")).error_px)
+
+
+@pytest.mark.parametrize("name", DECODERS)
+def test_a_stamp_with_a_nanosec_of_a_second_or_more_is_a_decode_error(name):
+    """builtin_interfaces/Time keeps nanosec below 1e9. sec = 2**31 - 1 with nanosec = 1e9 decoded to a stamp
+    that no Time can hold: the controller node answering it (stale, stamped with it) raised struct.error
+    out of its callback and died."""
+    _, data, _, decode = MESSAGES[name]
+    for nanosec in (10**9, 2**32 - 1):
+        bad = data[:8] + struct.pack("<I", nanosec) + data[12:]
+        with pytest.raises(cdr.DecodeError, match=f"nanosec {nanosec} is not below"):
+            decode(bad)
+        with pytest.raises(cdr.DecodeError, match="nanosec"):
+            wire.stamp_of(bad)
+    top = data[:4] + struct.pack("<iI", 2**31 - 1, 10**9 - 1) + data[12:]
+    assert wire.stamp_of(top) == (2**31 - 1) * 10**9 + 10**9 - 1
+    assert wire.stamp_of(wire.encode_clock(wire.stamp_of(top))) == wire.stamp_of(top)  # and it can be written back

@@ -77,6 +77,12 @@ class Unsupported(DecodeError):
     without definition); ``Program`` falls back to its per-message deserialiser for such bytes."""
 
 
+def bad_nanosec(nanosec: int) -> DecodeError:
+    """builtin_interfaces/Time counts nanosec below one second: another value is no time (its stamp would
+    alias another and could not be written back: sec + 4 overflows int32)."""
+    return DecodeError(f"stamp nanosec {nanosec} is not below {NS_PER_S}")
+
+
 def align(pos: int, size: int) -> int:
     """Byte offset ``pos`` of a message (its body starting at HEADER_SIZE) aligned up to ``size``."""
     return pos + (HEADER_SIZE - pos) % size
@@ -165,8 +171,10 @@ class Reader:
         return values
 
     def header(self) -> tuple[int, str]:
-        """A std_msgs/Header as (stamp [ns], frame id)."""
+        """A std_msgs/Header as (stamp [ns], frame id); DecodeError for a nanosec of a second or more."""
         sec, nanosec = self.unpack(TIME)
+        if nanosec >= NS_PER_S:
+            raise bad_nanosec(nanosec)
         return sec * NS_PER_S + nanosec, self.string()
 
     def u8(self) -> int:

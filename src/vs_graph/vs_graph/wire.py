@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vs_graph.cdr import ENCAPSULATION, HEADER_SIZE, TIME, DecodeError, Reader, Writer, check_header
+from vs_graph.cdr import ENCAPSULATION, HEADER_SIZE, TIME, DecodeError, Reader, Writer, bad_nanosec, check_header
 from vs_graph.convert import NS_PER_S
 
 _STAMP_END = HEADER_SIZE + TIME.size
@@ -36,6 +36,8 @@ def stamp_of(data: bytes) -> int:
         check_header(data)
         raise DecodeError(f"message of {len(data)} bytes: no stamp")
     sec, nanosec = TIME.unpack_from(data, HEADER_SIZE)
+    if nanosec >= NS_PER_S:
+        raise bad_nanosec(nanosec)
     return sec * NS_PER_S + nanosec
 
 
