@@ -87,6 +87,21 @@ def test_graph_engine_matches_the_batch_engine_for_every_method(tmp_path):
     assert bags == sorted(bag_name(e.method, e.task, e.value, e.noise_px, e.depth_mode, e.trial) for e in episodes)
 
 
+def test_the_controllers_timeout_covers_the_oldest_measurement_the_sim_may_resend():
+    """A resent measurement older than command_timeout_s is answered STALE_INPUT (never a moving command
+    from the cache): the graph engine's controllers wait longer than the oldest resend (metrics_lag + 1
+    periods back), and never less than their default; 4 Hz (a 0.25 s period) was refused by the node."""
+    from vs_controllers.parameters import SPECS, parameter_values
+    from vs_controllers.servo import Servo
+
+    default = SPECS["command_timeout_s"].default
+    assert graph.controller_timeout_s(graph.GraphOptions()) == default
+    for rate, lag in ((32.0, 8), (16.0, 3), (4.0, 0), (1.0, 0)):
+        timeout = graph.controller_timeout_s(graph.GraphOptions(rate_hz=rate, metrics_lag=lag))
+        assert timeout > (lag + 1) / rate and timeout >= default
+        Servo("ibvs", parameter_values({"control_rate_hz": rate, "command_timeout_s": timeout}))
+
+
 def test_a_metrics_lag_changes_neither_results_nor_bags(tmp_path):
     """With metrics_lag the sim runs up to that many measurements past a halt; none of them counts."""
     episodes = grid(["ibvs", "pcsh"], ["true"], [("t2", -0.5, 0.3), ("t1", 90.0, 0.5)])

@@ -218,6 +218,15 @@ class _Queue:
             return index
 
 
+def controller_timeout_s(options: GraphOptions) -> float:
+    """The controllers' command_timeout_s [s] in lockstep: their default, or longer when the oldest
+    measurement the sim may resend (``metrics_lag + 1`` periods back, docs/node-graph.md "Lockstep") would
+    be older: a resent measurement older than the timeout is answered STALE_INPUT, not from the cache."""
+    from vs_controllers.parameters import SPECS
+
+    return max(SPECS["command_timeout_s"].default, (options.metrics_lag + 2) / options.rate_hz)
+
+
 def _params_file(path: Path, params: dict) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
@@ -288,6 +297,7 @@ class _Worker:
         if old is not None:  # gone before the new one starts: its latched status must not count
             old.stop()
         params = {"use_sim_time": True, "input_qos": "reliable", "control_rate_hz": float(r.options.rate_hz),
+                  "command_timeout_s": controller_timeout_s(r.options),
                   "depth_mode": depth_mode, "interaction": r.interaction, "goal_depth_m": float(r.scene.goal_depth_m),
                   "max_linear_speed": math.inf, "max_angular_speed": math.inf,
                   "success_px": float(r.criteria.success_px), "gains_file": str(r.gains_path or "")}
