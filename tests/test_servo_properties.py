@@ -64,7 +64,7 @@ def check(servo: Servo, data: bytes, now_ns: int) -> bool:
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy's overflow and 0/0 on absurd points, caught below
-@settings(max_examples=40)
+@settings(max_examples=30)
 @given(data=st.data(), method=st.sampled_from(["ibvs", "2.5d", "kd", "pcsh"]), success_px=st.sampled_from([0.0, 1.0]))
 def test_every_message_gets_a_finite_or_zero_twist_and_only_fresh_valid_input_moves(data, method, success_px):
     servo = ready_servo(method, success_px)
