@@ -228,8 +228,8 @@ def test_a_servo_is_built_from_every_accepted_set_or_refused_naming_its_paramete
 
 
 def test_a_scalar_for_an_array_parameter_is_refused_not_taken_as_empty():
-    """``gains: 0.0`` was read as no gains (the calibrated ones), ``gains: 0.5`` raised a TypeError."""
-    for value in (0.0, 0.5, "0.1"):
+    """``gains: 0.0`` (or None) was read as no gains (the calibrated ones), ``gains: 0.5`` raised a TypeError."""
+    for value in (0.0, 0.5, "0.1", None):
         with pytest.raises(ParameterError, match=r"parameter 'gains' = .* \(of type \w+\) is invalid: expected a double_array"):
             parameter_values({"gains": value})
-    assert parameter_values({"gains": None})["gains"] == ()
+    assert parameter_values({})["gains"] == () and parameter_values({"gains": []})["gains"] == ()

@@ -17,8 +17,9 @@ def parameter_values(overrides: Mapping[str, Any]) -> dict[str, Any]:
         raise ParameterError(f"not a controller parameter: {', '.join(unknown)}; allowed: {', '.join(SPECS)}")
     values = {}
     for name, spec in SPECS.items():
-        value = overrides.get(name, spec.default)
-        if spec.type.endswith("_array") and value is None:
-            value = []
+        if name in overrides:
+            value = overrides[name]
+        else:
+            value = [] if spec.default is None and spec.type.endswith("_array") else spec.default
         values[name] = spec.check(value)
     return values
