@@ -233,3 +233,24 @@ def test_a_scalar_for_an_array_parameter_is_refused_not_taken_as_empty():
         with pytest.raises(ParameterError, match=r"parameter 'gains' = .* \(of type \w+\) is invalid: expected a double_array"):
             parameter_values({"gains": value})
     assert parameter_values({})["gains"] == () and parameter_values({"gains": []})["gains"] == ()
+
+
+@pytest.mark.parametrize("node", ["sim_node", "camera_node", "controller nodes"])
+def test_the_nodes_take_the_scene_values_the_command_line_takes(node):
+    """A sweep's scene values (vs_core's bounds) start every node: a node refusing one would end its
+    episodes as node_died."""
+    from vs_core.camera import FOCAL_PX_RANGE
+    from vs_core.scene import GOAL_DEPTH_M_RANGE, TARGET_SIZE_M_RANGE
+
+    specs = ALL_SPECS[node]
+    for name, bounds in (("focal_px", FOCAL_PX_RANGE), ("target_size_m", TARGET_SIZE_M_RANGE),
+                         ("goal_depth_m", GOAL_DEPTH_M_RANGE)):
+        if name in specs:
+            assert (specs[name].validation.get("ge"), specs[name].validation.get("le")) == bounds, name
+
+
+def test_the_simulator_runs_at_every_rate_the_command_line_takes():
+    from vs_orchestrator.config import RATE_HZ_RANGE
+
+    rule = ALL_SPECS["sim_node"]["rate_hz"].validation
+    assert rule["le"] >= RATE_HZ_RANGE[1] and rule.get("gt", rule.get("ge")) <= RATE_HZ_RANGE[0]

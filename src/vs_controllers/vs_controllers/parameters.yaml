@@ -42,7 +42,7 @@ goal_depth_m:
   unit: m
   description: >-
     Depth of the target at the goal, for depth mode "goal" and for goal features that carry no depth.
-  validation: {gt: 0.0, le: 100.0}
+  validation: {ge: 0.01, le: 1000.0}
 goal_u:
   type: double_array
   default: []

@@ -44,8 +44,9 @@ MAX_TASK_VALUES = 10_000
 """Values per task in a config (the paper's grids have 15 to 20)."""
 MAX_WORKERS = 1024
 """Processes of a local pool."""
-RATE_HZ_RANGE = (0.1, 10_000.0)
-"""Measurement rates [Hz] of a camera: a frame every 10 s to the 10 kHz of high-speed cameras."""
+RATE_HZ_RANGE = (0.1, 1000.0)
+"""Measurement rates [Hz] of the node graph: a frame every 10 s to the simulator's 1 kHz (sim_node's
+``rate_hz``; faster cameras exist, but no node here runs faster)."""
 MAX_CONFIG_BYTES = 1 << 20
 """Largest config file [bytes] (the paper's is about 1 KiB)."""
 

@@ -20,7 +20,7 @@ focal_px:
   description: >-
     Focal length fx = fy (square pixels). Equal to the simulator's focal length for the image loop,
     so that features from images and the simulator's goal features share one pixel scale.
-  validation: {gt: 0.0, le: 100000.0}
+  validation: {ge: 10.0, le: 1000000.0}
 principal_point:
   type: double_array
   default: []
@@ -38,13 +38,13 @@ target_size_m:
   default: 0.1
   unit: m
   description: Side of the target square, printed as the marker's outer black square.
-  validation: {gt: 0.0, le: 10.0}
+  validation: {ge: 0.001, le: 100.0}
 goal_depth_m:
   type: double
   default: 1.4
   unit: m
   description: Depth of the target at the goal (vs_core.scene.Scene; the world is the goal camera frame).
-  validation: {gt: 0.0, le: 100.0}
+  validation: {ge: 0.01, le: 1000.0}
 marker_dictionary:
   type: string
   default: DICT_APRILTAG_36h11

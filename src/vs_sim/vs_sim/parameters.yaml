@@ -55,19 +55,19 @@ focal_px:
   unit: px
   description: >-
     Focal length lambda of the simulated square-pixel camera (docs/spec.md; fx = fy in camera_info, cx = cy = 0).
-  validation: {gt: 0.0, le: 100000.0}
+  validation: {ge: 10.0, le: 1000000.0}
 target_size_m:
   type: double
   default: 0.1
   unit: m
   description: Side of the square target.
-  validation: {gt: 0.0, le: 10.0}
+  validation: {ge: 0.001, le: 100.0}
 goal_depth_m:
   type: double
   default: 1.4
   unit: m
   description: Distance from the goal camera to the target plane.
-  validation: {gt: 0.0, le: 100.0}
+  validation: {ge: 0.01, le: 1000.0}
 clock_start_s:
   type: double
   default: 1.0
