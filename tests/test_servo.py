@@ -16,6 +16,7 @@ import pytest
 import yaml
 from vs_interfaces.msg import ControllerStatus
 
+from vs_controllers.parameters import SIMULATOR_PARAMETERS
 from vs_controllers.servo import ANSWERS_KEPT, WAITING_TEXT, Servo
 from vs_core import control, engine, gains, tasks
 from vs_core.camera import project
@@ -33,10 +34,13 @@ T0_NS = 5_000_000_000
 UNLIMITED = {"max_linear_speed": math.inf, "max_angular_speed": math.inf}
 
 
-def parameters(**overrides) -> dict:
-    """The defaults of vs_controllers/parameters.yaml (read as a node would get them), then ``overrides``."""
+def parameters(real_robot=False, **overrides) -> dict:
+    """The defaults of vs_controllers/parameters.yaml (read as a node would get them), then the simulator's
+    settings (SIMULATOR_PARAMETERS) unless ``real_robot``, then ``overrides``."""
     raw = yaml.safe_load(resources.files("vs_controllers").joinpath("parameters.yaml").read_text())
     values = {name: entry["default"] for name, entry in raw.items()}
+    if not real_robot:
+        values.update(SIMULATOR_PARAMETERS)
     values.update(control_rate_hz=RATE_HZ, **overrides)
     return values
 
@@ -133,7 +137,7 @@ def test_waiting_for_the_goal_then_the_camera_info_then_ready():
     assert servo.readiness == ControllerStatus.WAITING_FOR_FEATURES
     assert servo.decide(features(GOOD_F, GOOD_Z, iteration=2), T0_NS).code == ControllerStatus.OK
     assert set(WAITING_TEXT) == {ControllerStatus.WAITING_FOR_GOAL, ControllerStatus.WAITING_FOR_CAMERA_INFO,
-                                 ControllerStatus.WAITING_FOR_FEATURES}
+                                 ControllerStatus.WAITING_FOR_FEATURES, ControllerStatus.DISENGAGED}
 
 
 def test_a_goal_from_the_parameters_waits_only_for_the_camera_info():
@@ -285,7 +289,20 @@ def test_rules_between_parameters_are_refused_with_their_names(method, overrides
 
 def test_explicit_gains_replace_the_calibrated_ones():
     g = [0.1, 0.1, 0.2, 0.1, 0.1, 0.3]
-    servo = ready_servo("pcsh", gains=g, **UNLIMITED)
+    servo = ready_servo("pcsh", gains=g, gains_file="", **UNLIMITED)
     law = control.make_law("pcsh", engine.scene_goal(SCENE), np.array(g))
     out = law(GOOD_F[None], GOOD_Z[None], law.initial_state((1,)))
     np.testing.assert_array_equal(servo.decide(features(GOOD_F, GOOD_Z), T0_NS).twist, out.twist[0] * RATE_HZ)
+
+
+def test_a_gains_file_replaces_the_gains_and_empty_gains_are_the_calibrated_ones(tmp_path):
+    """The node's default gains are one value on all six; the reproduction passes the calibrated table as
+    gains_file, which wins over gains; gains set empty also mean the committed calibration."""
+    node_default = Servo("kd", parameters(real_robot=True))
+    np.testing.assert_array_equal(node_default.gains, np.full(6, 0.1))
+    assert Servo("kd", parameters()).gains.tolist() == gains.load_gains("kd").tolist()
+    assert Servo("kd", parameters(real_robot=True, gains=[])).gains.tolist() == gains.load_gains("kd").tolist()
+    table = tmp_path / "gains.yaml"
+    table.write_text(yaml.safe_dump({"kd": dict(zip(gains.DOFS, [0.2, 0.2, 0.3, 0.4, 0.4, 0.5]))}))
+    servo = Servo("kd", parameters(real_robot=True, gains_file=str(table), gains=[0.1] * 6))
+    assert servo.gains.tolist() == [0.2, 0.2, 0.3, 0.4, 0.4, 0.5]

@@ -6,12 +6,15 @@ own stamp (as in lockstep, where the clock is set to the measurement's stamp). T
 are compared with the recorded ``cmd_twist`` step by step: the largest deviation (max over
 components) and the first step whose deviation exceeds the tolerance.
 
-Parameters of the controller: its defaults (vs_controllers/parameters.yaml), then what the bag says of
-the episode (``depth_mode``, ``control_rate_hz`` and ``success_px`` from EpisodeInfo; the rate otherwise
-from the features' stamps), then for a simulator episode in lockstep the settings the graph engine
-starts its controllers with (``LOCKSTEP_PARAMS``: no saturation; ``goal_depth_m`` from the recorded
-goal), then the caller's overrides (``--param name=value``). What a bag does not record (the interaction
-matrix, a gains file other than the committed one) is the default unless overridden.
+Parameters of the controller: its defaults (vs_controllers/parameters.yaml), then for a simulator
+episode (one with EpisodeInfo) the simulator's settings (``vs_controllers.parameters.SIMULATOR_PARAMETERS``:
+mode episode, the calibrated gains file, no acceleration limit) and what the bag says of the episode
+(``depth_mode``, ``control_rate_hz`` and ``success_px`` from EpisodeInfo; the rate otherwise from the
+features' stamps), then in lockstep the settings the graph engine starts its controllers with
+(``LOCKSTEP_PARAMS``: no saturation; ``goal_depth_m`` from the recorded goal), then the caller's
+overrides (``--param name=value``; ``gains`` without ``gains_file`` replaces the gains file). What a bag
+does not record (the interaction matrix, a gains file other than the committed one) is the default
+unless overridden.
 """
 
 from __future__ import annotations
@@ -115,6 +118,9 @@ def replay_bag(bag: Bag, method: str | None, overrides: dict, tolerance: float) 
             m = method or ctx.method
             params = {}
             if ctx.info:
+                from vs_controllers.parameters import SIMULATOR_PARAMETERS
+
+                params.update(SIMULATOR_PARAMETERS)
                 params["depth_mode"] = ctx.info.get("depth_mode") or "true"
                 if ctx.info.get("rate_hz"):
                     params["control_rate_hz"] = float(ctx.info["rate_hz"])
@@ -130,6 +136,8 @@ def replay_bag(bag: Bag, method: str | None, overrides: dict, tolerance: float) 
                 if rate is not None:
                     params["control_rate_hz"] = rate
             params.update(overrides)
+            if "gains" in overrides and "gains_file" not in overrides:
+                params.pop("gains_file", None)
             comp = out[ctx.episode] = Comparison(ctx, m or "?", params)
             if m not in LAWS:
                 comp.problems.append("no controller: the bag does not say which method ran; use --controller")

@@ -2,11 +2,31 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping
 
+from vs_core.gains import default_gains_path
 from vs_graph.params import ParameterError, load_spec
 
 SPECS = load_spec("vs_controllers", "parameters.yaml")
+
+GOAL_PARAMETERS = ("goal_u", "goal_v", "goal_depth")
+"""The goal in force: the node writes them when the goal changes (goal_features, ~/capture_goal)."""
+
+SIMULATOR_PARAMETERS = {
+    "mode": "episode",
+    "start_enabled": True,
+    "input_qos": "reliable",
+    "camera_info_qos": "latched",
+    "gains_file": str(default_gains_path()),
+    "max_linear_accel": math.inf,
+    "max_angular_accel": math.inf,
+}
+"""Where a controller in the simulator's episodes differs from the real-robot defaults of parameters.yaml
+(the graph engine, the image loop and vs-bag replay of a simulator bag set them): episodes halt at
+success, it servos from the start, reads the lockstep loop's reliable features and the simulator's
+latched camera_info, runs the paper's calibrated gains (vs_core/data/gains.yaml) and changes its command
+at once, as the batch engine does."""
 
 
 def parameter_values(overrides: Mapping[str, Any]) -> dict[str, Any]:

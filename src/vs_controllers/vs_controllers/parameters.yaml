@@ -11,16 +11,20 @@ control_rate_hz:
   validation: {gt: 0.0}
 gains:
   type: double_array
-  default: []
+  default: [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]
   unit: 1/iteration
   description: >-
     Diagonal of the gain matrix Gamma in the order Tx, Ty, Tz, wx, wy, wz, per control iteration
-    (the paper's units). Empty: the method's calibrated gains from gains_file.
+    (the paper's units). The default, one gain on all six, reduces a small lateral, depth or roll
+    offset monotonically with every method (tests/test_default_gains.py). Empty: the paper's calibrated
+    per-DOF gains (vs_core/data/gains.yaml).
   validation: {size: [0, 6], ge: 0.0}
 gains_file:
   type: string
   default: ""
-  description: Gains table (vs_core/data/gains.yaml layout); empty for the committed calibration.
+  description: >-
+    Gains table (vs_core/data/gains.yaml layout): when given, the method's row replaces gains. The
+    reproduction passes the calibrated table (vs_core/data/gains.yaml) this way.
 interaction:
   type: string
   default: current
@@ -49,6 +53,8 @@ goal_u:
   description: >-
     Goal features from the parameter file instead of the goal_features topic: image x of each point
     (same convention as FeaturePoints). Empty: take the goal from the latched goal_features topic.
+    The node writes the goal in force here (from goal_features or ~/capture_goal), so that a dumped
+    parameter file starts the next run with it; only the node sets it after start-up.
 goal_v:
   type: double_array
   default: []
@@ -87,8 +93,9 @@ success_px:
   default: 1.0
   unit: px
   description: >-
-    Halt: when the mean measured point error falls below this, the node publishes a zero twist and
-    HALTED_SUCCESS for the rest of the episode (docs/spec.md success criterion). 0 disables the halt.
+    Success: when the mean measured point error falls below this, the node publishes a zero twist and
+    HALTED_SUCCESS; in mode episode for the rest of the episode (the success criterion of docs/spec.md
+    "Halt criteria"), in mode regulate until the error rises above resume_px. 0 disables it.
   validation: {ge: 0.0}
 output_frame:
   type: string
@@ -111,3 +118,55 @@ log_throttle_s:
   unit: s
   description: At most one log line per this period for rejected (malformed or stale) input.
   validation: {gt: 0.0}
+mode:
+  type: string
+  default: regulate
+  description: >-
+    regulate (a real robot): at success hold a zero twist and servo again when the error rises above
+    resume_px. episode (the simulator's episodes): at success halt until FeaturePoints.episode
+    changes. In both, a new FeaturePoints.episode starts the law afresh.
+  validation: {one_of: [regulate, episode]}
+resume_px:
+  type: double
+  default: 3.0
+  unit: px
+  description: >-
+    Mode regulate: after a success, servoing resumes when the mean point error rises above this
+    (hysteresis with success_px, which it must not be below: no chatter between the two).
+  validation: {ge: 0.0}
+start_enabled:
+  type: bool
+  default: false
+  description: >-
+    Engaged at start-up. Disengaged, the node publishes no twist (one zero twist when it disengages)
+    and DISENGAGED on ~/status with the measured error; ~/enable (std_srvs/SetBool) switches.
+max_linear_accel:
+  type: double
+  default: 0.5
+  unit: m/s^2
+  description: >-
+    Smooth start: per control step the linear velocity command changes by at most this / control_rate_hz
+    (the change is scaled down as a whole with max_angular_accel's), so servoing starts and resumes
+    from zero without a step. Stops are immediate. .inf disables the limit.
+  validation: {gt: 0.0, finite: false}
+max_angular_accel:
+  type: double
+  default: 1.0
+  unit: rad/s^2
+  description: Smooth start for the angular velocity command (see max_linear_accel). .inf disables the limit.
+  validation: {gt: 0.0, finite: false}
+camera_info_qos:
+  type: string
+  default: sensor_data
+  description: >-
+    QoS of the camera_info subscription: sensor_data (best effort, volatile; matches any publisher, for
+    a camera driver that publishes camera_info with every frame) or latched (reliable, transient local:
+    for a publisher that sends it once, as the simulator does).
+  validation: {one_of: [sensor_data, latched]}
+max_points:
+  type: int
+  default: 64
+  description: >-
+    Most points a goal (parameter, goal_features, ~/capture_goal) or a feature message may have; more
+    are refused with a status before any law runs. At most 256.
+  validation: {ge: 3, le: 256}

@@ -30,6 +30,10 @@ CLOCK = "/clock"
 START_EPISODE = "start_episode"
 STOP_EPISODE = "stop_episode"
 ABORT_EPISODE = "abort_episode"
+ENABLE = "~/enable"
+"""A controller's engage switch (std_srvs/SetBool)."""
+CAPTURE_GOAL = "~/capture_goal"
+"""A controller takes its latest valid features as the goal (std_srvs/Trigger)."""
 
 # --- frames ---------------------------------------------------------------------------------------
 CAMERA_FRAME = "camera_optical_frame"
@@ -74,3 +78,8 @@ SENSOR = qos_profile_sensor_data
 
 INPUT_QOS = {"sensor_data": SENSOR, "reliable": STREAM}
 """Feature-input QoS of a controller by name (parameter ``input_qos``)."""
+
+CAMERA_INFO_QOS = {"sensor_data": SENSOR, "latched": LATCHED}
+"""camera_info QoS of a controller by name (parameter ``camera_info_qos``): ``sensor_data`` matches any
+publisher but gets only what is published after it matched (a camera driver sends camera_info with every
+frame); ``latched`` also gets a transient-local publisher's last message (the simulator sends it once)."""

@@ -2,9 +2,9 @@
 
 A specification (YAML, in the node's package, like moveit_servo's servo_parameters.yaml) maps each
 parameter name to its ``type``, ``default``, ``unit``, ``description`` and ``validation`` rule. The
-node declares them read-only with that text in the descriptor (``ros2 param describe`` shows it) and
-refuses an invalid value at start-up with a ``ParameterError`` naming the parameter, the value and
-the allowed range.
+node declares them read-only (but those it changes itself, ``declare(writable=...)``) with that text
+in the descriptor (``ros2 param describe`` shows it) and refuses an invalid value at start-up with a
+``ParameterError`` naming the parameter, the value and the allowed range.
 
 Types: double, int, bool, string, double_array, string_array. Validation rules (all optional; on
 arrays they apply to every element): ``gt``, ``ge``, ``lt``, ``le`` (bounds; ``.inf`` allowed as a
@@ -62,14 +62,14 @@ class ParameterSpec:
             parts.append("finite")
         return ", ".join(parts) if parts else "any value"
 
-    def descriptor(self) -> ParameterDescriptor:
+    def descriptor(self, read_only: bool = True) -> ParameterDescriptor:
         unit = f" [{self.unit}]" if self.unit else ""
         return ParameterDescriptor(
             name=self.name,
             type=TYPES[self.type].value,
             description=f"{self.description}{unit}",
             additional_constraints=self.rule_text(),
-            read_only=True,
+            read_only=read_only,
         )
 
     def check(self, value: Any) -> Any:
@@ -117,23 +117,31 @@ def load_spec(package: str, resource: str) -> dict[str, ParameterSpec]:
     return specs
 
 
-def declare(node, specs: dict[str, ParameterSpec]) -> dict[str, Any]:
-    """Declare every parameter of ``specs`` on ``node`` read-only; return their validated values.
+def declare(node, specs: dict[str, ParameterSpec], writable: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Declare every parameter of ``specs`` on ``node``; return their validated values.
 
-    Raises ParameterError for a value of the wrong type or outside its rule."""
+    All are read-only but those named in ``writable``: values the node itself changes at run time (it
+    refuses anyone else's change with an on-set-parameters callback of its own). A writable empty array
+    is given its empty value, so that ``ros2 param get`` and ``dump`` show it (rclpy cannot infer the
+    type of [], so an empty default is declared by type alone, "not set"). Raises ParameterError for a
+    value of the wrong type or outside its rule."""
     values = {}
     for spec in specs.values():
         default = spec.default
-        if default is None or (spec.type.endswith("_array") and len(default) == 0):
+        is_array = spec.type.endswith("_array")
+        if default is None or (is_array and len(default) == 0):
             default = TYPES[spec.type]  # statically typed, no value: an empty array unless overridden
+        read_only = spec.name not in writable
         try:
-            param = node.declare_parameter(spec.name, default, spec.descriptor())
+            param = node.declare_parameter(spec.name, default, spec.descriptor(read_only))
         except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
             raise ParameterError(f"parameter '{spec.name}': expected a {spec.type} ({spec.rule_text()}); {exc}") from None
         value = param.value
         if value is None:
-            value = [] if spec.type.endswith("_array") else None
-        if spec.type.endswith("_array"):
+            value = [] if is_array else None
+            if is_array and not read_only:
+                node.set_parameters([Parameter(spec.name, TYPES[spec.type], [])])
+        if is_array:
             value = list(value)
         values[spec.name] = spec.check(value)
     return values

@@ -3,11 +3,13 @@
 # latest). Modelled on moveit_servo's StatusCode.
 
 # Status codes: 0-9 running or finished normally, 10-19 waiting for input, 20-29 bad input,
-# 30-39 internal failure. Every code but OK comes with a zero twist (WAITING_* only when features arrive).
+# 30-39 internal failure. Every code but OK and DISENGAGED comes with a zero twist (WAITING_* only when
+# features arrive).
 # A twist was computed and published.
 uint8 OK = 0
-# The measured error is below the controller's success_px: the episode succeeded and motion has stopped
-# (zero twist for every further message of the episode).
+# The measured error is below the controller's success_px and motion has stopped: in mode episode the
+# episode succeeded (zero twist for every further message of the episode); in mode regulate the node holds
+# (zero twist) until the error rises above resume_px.
 uint8 HALTED_SUCCESS = 1
 # No desired features (goal) received yet.
 uint8 WAITING_FOR_GOAL = 10
@@ -15,6 +17,9 @@ uint8 WAITING_FOR_GOAL = 10
 uint8 WAITING_FOR_CAMERA_INFO = 11
 # Goal and intrinsics received: ready, no feature message yet (or none since the last timeout).
 uint8 WAITING_FOR_FEATURES = 12
+# Disengaged (parameter start_enabled, service ~/enable): no twist at all, whatever arrives; error_px is
+# the measured error when the features can be judged.
+uint8 DISENGAGED = 13
 # The newest feature message is older than the command timeout.
 uint8 STALE_INPUT = 20
 # Input rejected: point count different from the goal's, mismatched array lengths, NaN or inf,

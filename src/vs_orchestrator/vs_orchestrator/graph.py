@@ -287,10 +287,14 @@ class _Worker:
         old = self.procs.pop("controller", None)
         if old is not None:  # gone before the new one starts: its latched status must not count
             old.stop()
-        params = {"use_sim_time": True, "input_qos": "reliable", "control_rate_hz": float(r.options.rate_hz),
+        from vs_controllers.parameters import SIMULATOR_PARAMETERS
+
+        params = {**SIMULATOR_PARAMETERS, "use_sim_time": True, "control_rate_hz": float(r.options.rate_hz),
                   "depth_mode": depth_mode, "interaction": r.interaction, "goal_depth_m": float(r.scene.goal_depth_m),
                   "max_linear_speed": math.inf, "max_angular_speed": math.inf,
-                  "success_px": float(r.criteria.success_px), "gains_file": str(r.gains_path or "")}
+                  "success_px": float(r.criteria.success_px)}
+        if r.gains_path:
+            params["gains_file"] = str(r.gains_path)
         path = _params_file(self.log_dir / f"controller-{method}-{depth_mode}.yaml", params)
         self.statuses = []
         if self._status_sub is not None:

@@ -142,6 +142,7 @@ def run_episode(ep: ImageEpisode, timeout_s: float = 120.0, executor_kind: str =
     from rclpy.parameter import Parameter
 
     from vs_controllers.controller_node import ControllerNode
+    from vs_controllers.parameters import SIMULATOR_PARAMETERS
     from vs_graph.runtime import make_executor
     from vs_metrics.metrics_node import MetricsNode
     from vs_perception.detector_node import DetectorNode
@@ -170,7 +171,7 @@ def run_episode(ep: ImageEpisode, timeout_s: float = 120.0, executor_kind: str =
             nodes.append(DetectorNode(context=context, cli_args=remap_args("detector_node"), parameter_overrides=params(
                 {**IMAGE_PATH["detector_node"]["parameters"], **ep.detector})))
         controller = ControllerNode(ep.method, context=context, parameter_overrides=params(
-            {"control_rate_hz": float(ep.rate_hz), "input_qos": "reliable", "depth_mode": ep.depth_mode,
+            {**SIMULATOR_PARAMETERS, "control_rate_hz": float(ep.rate_hz), "depth_mode": ep.depth_mode,
              "interaction": ep.interaction, **sim_time, **ep.controller}))
         nodes.append(controller)
         status_topic = f"{controller.get_name()}/status"
