@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from vs_interfaces.msg import ControllerStatus, FeaturePoints
 
 from ros_helpers import Stepper, features_msg, private_context
 from vs_controllers.controller_node import ControllerNode, node_name
+from vs_controllers.parameters import SIMULATOR_PARAMETERS
 from vs_controllers.safety import saturate
 from vs_core import control, engine, gains, tasks
 from vs_core.camera import project
@@ -49,7 +51,10 @@ def start_features(task="t1", value=30.0, scene=SCENE):
 class Harness:
     """A controller node and the stand-in for everything around it, on one stepped executor."""
 
-    def __init__(self, context, method="ibvs", camera=SIM_CAMERA, goal=True, camera_info=True, sim_time=True, **params):
+    def __init__(self, context, method="ibvs", camera=SIM_CAMERA, goal=True, camera_info=True, sim_time=True,
+                 real_robot=False, **params):
+        if not real_robot:  # the simulator's settings; else the node's defaults (a real robot's)
+            params = {**SIMULATOR_PARAMETERS, **params}
         params.setdefault("input_qos", "reliable")
         params.setdefault("control_rate_hz", RATE_HZ)
         params.setdefault("log_throttle_s", 60.0)
@@ -60,7 +65,8 @@ class Harness:
         self.camera = camera
         self.features_pub = self.io.create_publisher(FeaturePoints, contract.FEATURES, contract.STREAM)
         self.goal_pub = self.io.create_publisher(FeaturePoints, contract.GOAL_FEATURES, contract.LATCHED)
-        self.info_pub = self.io.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.LATCHED)
+        self.info_pub = self.io.create_publisher(CameraInfo, contract.CAMERA_INFO,
+                                                 contract.CAMERA_INFO_QOS[params.get("camera_info_qos", "sensor_data")])
         self.clock_pub = self.io.create_publisher(Clock, contract.CLOCK, contract.STREAM)
         self.twists, self.statuses = [], []
         twist_type = TwistStamped if params.get("twist_stamped", True) else Twist
@@ -71,13 +77,30 @@ class Harness:
                         and (self.clock_pub.get_subscription_count() or not sim_time), what="discovery")
         if sim_time:
             self.set_clock(T0_NS)
+        self.streams_camera_info = camera_info and self.info_pub.qos_profile.durability == DurabilityPolicy.VOLATILE
+        """Like a camera driver, camera_info goes with every feature message (a volatile publisher's
+        message reaches only the subscriptions matched when it is sent)."""
         if camera_info:
             self.info_pub.publish(camera.to_msg("camera_optical_frame"))
         if goal:
             x, y = camera.from_core(SCENE.goal_features)
             self.goal_pub.publish(features_msg(FeaturePoints, x, y, SCENE.goal_depths))
         if goal and camera_info:
-            self.step.until(lambda: self.last_status_code() == ControllerStatus.WAITING_FOR_FEATURES, what="ready status")
+            self.until_ready()
+
+    def until_ready(self):
+        """Until the node has a goal and the intrinsics: WAITING_FOR_FEATURES, or DISENGAGED when it is
+        disengaged (camera_info streamed at 10 Hz meanwhile, when it is a stream)."""
+        ready = (ControllerStatus.WAITING_FOR_FEATURES, ControllerStatus.DISENGAGED)
+        next_info = [0.0]
+
+        def condition():
+            if self.streams_camera_info and time.monotonic() > next_info[0]:
+                next_info[0] = time.monotonic() + 0.1
+                self.info_pub.publish(self.camera.to_msg("camera_optical_frame"))
+            return self.last_status_code() in ready
+
+        self.step.until(condition, what="ready status")
 
     def twists_matched(self):
         return all(sub.get_publisher_count() for sub in self.io.subscriptions if sub.topic_name != "/clock")
@@ -89,13 +112,18 @@ class Harness:
         self.clock_pub.publish(Clock(clock=to_stamp(ns)))
         self.step.until(lambda: self.node.get_clock().now().nanoseconds == ns, what=f"clock {ns}")
 
-    def send(self, x, y, depth=None, *, episode=0, iteration=0, stamp=T0_NS):
-        """Publish one feature message (image coordinates); return (twist (6,), status) answering it."""
+    def send(self, x, y, depth=None, *, episode=0, iteration=0, stamp=T0_NS, twist=True):
+        """Publish one feature message (image coordinates); return (twist (6,), status) answering it
+        (``twist`` False: a disengaged node answers with a status alone; (None, status))."""
         n_twists, n_statuses = len(self.twists), len(self.statuses)
+        if self.streams_camera_info:
+            self.info_pub.publish(self.camera.to_msg("camera_optical_frame"))
         self.features_pub.publish(features_msg(FeaturePoints, x, y, depth, episode=episode, iteration=iteration, stamp_ns=stamp))
-        self.step.until(lambda: len(self.twists) > n_twists and len(self.statuses) > n_statuses
+        self.step.until(lambda: (len(self.twists) > n_twists or not twist) and len(self.statuses) > n_statuses
                         and stamp_ns(self.statuses[-1].header.stamp) == stamp and self.statuses[-1].iteration == iteration,
                         what="twist and status")
+        if not twist:
+            return None, self.statuses[-1]
         out = self.twists[-1]
         return twist_array(out.twist if isinstance(out, TwistStamped) else out), self.statuses[-1]
 

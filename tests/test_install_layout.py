@@ -18,7 +18,8 @@ from ros_helpers import Stepper, private_context
 
 pytestmark = pytest.mark.system
 
-SERVICES = {"/start_episode": ["vs_interfaces/srv/StartEpisode"], "/abort_episode": ["vs_interfaces/srv/AbortEpisode"]}
+SERVICES = {"/start_episode": ["vs_interfaces/srv/StartEpisode"], "/abort_episode": ["vs_interfaces/srv/AbortEpisode"],
+            "/pcsh_node/enable": ["std_srvs/srv/SetBool"], "/pcsh_node/capture_goal": ["std_srvs/srv/Trigger"]}
 EXECUTABLES = {
     ("vs_controllers", "ibvs_node"): "/ibvs_node/status",
     ("vs_controllers", "vs25d_node"): "/vs25d_node/status",
@@ -48,8 +49,9 @@ def test_executable_is_where_ros2_run_looks(package, name):
 
 def test_installed_executables_bring_their_nodes_up_and_stop_on_sigint(ros_domain_id, tmp_path):
     env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    procs = {name: subprocess.Popen([str(installed(pkg, name))], env=env, cwd=tmp_path, start_new_session=True,
-                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    args = {"pcsh_node": ["--ros-args", "-p", "camera_info_qos:=latched"]}  # the sim sends camera_info once
+    procs = {name: subprocess.Popen([str(installed(pkg, name)), *args.get(name, [])], env=env, cwd=tmp_path,
+                                    start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
              for pkg, name in EXECUTABLES}
     try:
         with private_context(ros_domain_id) as context:
@@ -76,8 +78,9 @@ def test_installed_executables_bring_their_nodes_up_and_stop_on_sigint(ros_domai
                 assert topics["/pcsh_node/status"] == ["vs_interfaces/msg/ControllerStatus"]
                 services = dict(probe.get_service_names_and_types())
                 assert {name: services[name] for name in SERVICES} == SERVICES
-                # The sim's latched goal and camera info reach the controller: it reports ready.
-                step.until(lambda: statuses and statuses[-1].code == ControllerStatus.WAITING_FOR_FEATURES,
+                # The sim's latched goal and camera info reach the controller: it reports ready, and
+                # disengaged (start_enabled is false by default).
+                step.until(lambda: statuses and statuses[-1].code == ControllerStatus.DISENGAGED,
                            timeout=30, what="pcsh_node ready status")
                 assert statuses[-1].method == "pcsh"
             finally:

@@ -20,6 +20,7 @@ from vs_interfaces.srv import StartEpisode
 
 from ros_helpers import Stepper, private_context
 from vs_controllers.controller_node import ControllerNode
+from vs_controllers.parameters import SIMULATOR_PARAMETERS
 from vs_core import control, engine, gains, tasks
 from vs_core.halt import Halt, HaltCriteria
 from vs_core.noise import episode_seed
@@ -74,6 +75,7 @@ class Graph:
         nodes = [self.sim, self.metrics]
         if controller:
             self.controller = ControllerNode(method, "controller", context=context, parameter_overrides=[
+                *(Parameter(k, value=v) for k, v in SIMULATOR_PARAMETERS.items()),
                 Parameter("use_sim_time", value=lockstep), Parameter("input_qos", value="reliable" if lockstep else "sensor_data"),
                 Parameter("control_rate_hz", value=rate), Parameter("max_linear_speed", value=math.inf),
                 Parameter("max_angular_speed", value=math.inf)])

@@ -19,6 +19,7 @@ from vs_interfaces.srv import StartEpisode
 from bag_oracle import read_bag
 from ros_helpers import Stepper, private_context
 from vs_controllers.controller_node import ControllerNode
+from vs_controllers.parameters import SIMULATOR_PARAMETERS
 from vs_core import control, engine, gains, tasks
 from vs_core.geometry import se3_exp
 from vs_core.halt import Halt, HaltCriteria
@@ -245,6 +246,7 @@ def test_a_twist_subscription_matched_late_gets_the_twist_it_missed_from_a_resen
         Parameter("lockstep", value=True), Parameter("rate_hz", value=RATE), Parameter("wait_for_metrics", value=True),
         Parameter("resend_period_s", value=0.2)])
     controller = ControllerNode("pcsh", "controller", context=context, parameter_overrides=[
+        *(Parameter(k, value=v) for k, v in SIMULATOR_PARAMETERS.items()),
         Parameter("use_sim_time", value=True), Parameter("input_qos", value="reliable"),
         Parameter("control_rate_hz", value=RATE), Parameter("max_linear_speed", value=np.inf),
         Parameter("max_angular_speed", value=np.inf)])
