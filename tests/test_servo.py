@@ -306,3 +306,152 @@ def test_a_gains_file_replaces_the_gains_and_empty_gains_are_the_calibrated_ones
     table.write_text(yaml.safe_dump({"kd": dict(zip(gains.DOFS, [0.2, 0.2, 0.3, 0.4, 0.4, 0.5]))}))
     servo = Servo("kd", parameters(real_robot=True, gains_file=str(table), gains=[0.1] * 6))
     assert servo.gains.tolist() == [0.2, 0.2, 0.3, 0.4, 0.4, 0.5]
+
+
+# --- a real robot: regulation, engagement, smooth start, the goal taught, bounds, stop stamps ----------
+
+def real_servo(method="ibvs", **overrides) -> Servo:
+    """A servo with the node's own defaults (a real robot's: mode regulate, acceleration limits), ready."""
+    servo = Servo(method, parameters(real_robot=True, **overrides))
+    servo.set_intrinsics(SIM_CAMERA)
+    servo.set_goal(*SIM_CAMERA.from_core(SCENE.goal_features), SCENE.goal_depths)
+    return servo
+
+
+def shifted(px: float, k: int) -> Features:
+    """The goal with every point px [px] to the right: mean error px; measurement k, stamped T0 + k ns."""
+    return features(SCENE.goal_features + [px, 0.0], SCENE.goal_depths, iteration=k, stamp=T0_NS + k)
+
+
+def test_regulation_holds_at_success_and_resumes_above_resume_px_without_chatter():
+    """A real detector publishes episode 0 forever: after a success the node must servo again when the
+    target moves away, and between success_px and resume_px it keeps doing what it did."""
+    servo = real_servo(success_px=1.0, resume_px=3.0, max_linear_accel=np.inf, max_angular_accel=np.inf)
+    codes = [servo.decide(shifted(px, k), T0_NS + k).code for k, px in enumerate([2.0, 0.5, 2.0, 2.9, 20.0, 2.0, 0.9, 2.9])]
+    OK, HOLD = ControllerStatus.OK, ControllerStatus.HALTED_SUCCESS
+    assert codes == [OK, HOLD, HOLD, HOLD, OK, OK, HOLD, HOLD]
+    held = servo.decide(shifted(2.0, 20), T0_NS + 20)
+    assert held.code == HOLD and np.array_equal(held.twist, np.zeros(6)) and "resume_px 3" in held.message
+
+
+def test_episode_mode_still_halts_until_the_episode_changes():
+    servo = ready_servo("ibvs", success_px=1.0, resume_px=3.0)
+    assert servo.decide(shifted(0.5, 0), T0_NS).code == ControllerStatus.HALTED_SUCCESS
+    assert servo.decide(shifted(20.0, 1), T0_NS).code == ControllerStatus.HALTED_SUCCESS
+    moved = features(SCENE.goal_features + [20.0, 0.0], SCENE.goal_depths, episode=1, stamp=T0_NS + 2)
+    assert servo.decide(moved, T0_NS).code == ControllerStatus.OK
+
+
+def test_resume_px_below_success_px_is_refused():
+    with pytest.raises(ValueError, match="parameter 'resume_px'.*success_px"):
+        Servo("ibvs", parameters(real_robot=True, success_px=2.0, resume_px=1.0))
+
+
+def test_the_command_starts_and_resumes_from_rest_within_the_acceleration_limits():
+    """No step when servoing starts or resumes: each step changes the command by at most max_*_accel /
+    rate (the change scaled as a whole); a stop is immediate; without limits the first command is the law's."""
+    lin, ang = 0.2, 1.0
+    servo = real_servo(max_linear_accel=lin, max_angular_accel=ang, **UNLIMITED)
+    free = real_servo(max_linear_accel=np.inf, max_angular_accel=np.inf, **UNLIMITED).decide(shifted(20.0, 0), T0_NS).twist
+    previous, answers = np.zeros(6), []
+    for k in range(40):
+        d = servo.decide(shifted(20.0, k), T0_NS + k)
+        change = d.twist - previous
+        assert np.linalg.norm(change[:3]) <= lin / RATE_HZ * (1 + 1e-12)
+        assert np.linalg.norm(change[3:]) <= ang / RATE_HZ * (1 + 1e-12)
+        previous = d.twist
+        answers.append(d)
+    first = answers[0].twist
+    assert first @ free / (np.linalg.norm(first) * np.linalg.norm(free)) == pytest.approx(1.0, abs=1e-12)
+    assert np.linalg.norm(first[:3]) == pytest.approx(lin / RATE_HZ) and "acceleration limited" in answers[0].message
+    np.testing.assert_allclose(answers[-1].twist, free, rtol=1e-12, atol=1e-15)  # ramped up to the law's command
+    assert answers[-1].message == ""
+    assert servo.decide(shifted(0.5, 100), T0_NS + 100).code == ControllerStatus.HALTED_SUCCESS  # stops at once
+    resumed = servo.decide(shifted(20.0, 101), T0_NS + 101)
+    assert resumed.code == ControllerStatus.OK and np.linalg.norm(resumed.twist[:3]) <= lin / RATE_HZ * (1 + 1e-12)
+    servo.stopped()  # the node's watchdog sent a zero twist: ramp again from rest
+    again = servo.decide(shifted(20.0, 102), T0_NS + 102)
+    np.testing.assert_allclose(again.twist, resumed.twist, rtol=1e-12)
+
+
+def test_disengaged_answers_without_motion_with_the_error_and_engaging_starts_afresh():
+    servo = real_servo("kd", depth_mode="goal")
+    servo.engage(False)
+    d = servo.decide(shifted(20.0, 0), T0_NS)
+    assert d.code == ControllerStatus.DISENGAGED and np.array_equal(d.twist, np.zeros(6))
+    assert d.error_px == pytest.approx(20.0) and "~/enable" in d.message
+    stale = servo.decide(shifted(20.0, 1), T0_NS + 10**9)
+    assert stale.code == ControllerStatus.DISENGAGED and "s old" in stale.message  # what would stop it, said
+    servo.engage(True)
+    fresh = real_servo("kd", depth_mode="goal")
+    np.testing.assert_array_equal(servo.decide(shifted(20.0, 2), T0_NS + 2).twist, fresh.decide(shifted(20.0, 2), T0_NS + 2).twist)
+
+
+def test_capture_goal_takes_the_latest_fresh_valid_features():
+    servo = Servo("ibvs", parameters(real_robot=True))
+    assert servo.capture_goal(None, T0_NS) == "no features received yet"
+    taught = features(GOOD_F, GOOD_Z)
+    assert "s old" in servo.capture_goal(taught, T0_NS + 10**9)
+    assert "NaN" in servo.capture_goal(Features(T0_NS, "", 0, 0, np.r_[np.nan, GX[1:]], GY, GOOD_Z), T0_NS)
+    assert servo.goal_points is None and servo.readiness == ControllerStatus.WAITING_FOR_GOAL
+    assert servo.capture_goal(taught, T0_NS) is None
+    np.testing.assert_array_equal(servo.goal_points[0], taught.u)
+    np.testing.assert_array_equal(servo.goal_points[2], GOOD_Z)
+    servo.set_intrinsics(SIM_CAMERA)
+    d = servo.decide(features(GOOD_F, GOOD_Z, iteration=1), T0_NS)
+    assert d.code == ControllerStatus.HALTED_SUCCESS and d.error_px == 0.0  # at the taught goal
+    no_depth = Features(T0_NS, "", 0, 2, GX + 5.0, GY, np.zeros(0))
+    assert servo.capture_goal(no_depth, T0_NS) is None and servo.goal_points[2].size == 0  # goal_depth_m then
+
+
+def test_max_points_refuses_goals_and_features_before_any_law_runs(monkeypatch):
+    """A 10,000-point goal (parameter, topic, capture) or feature message is refused at once with a
+    reason that names max_points; no law is built or stepped."""
+    import vs_controllers.servo as servo_module
+
+    many = np.linspace(-200.0, 200.0, 10_000)
+    with pytest.raises(ValueError, match=r"parameter 'goal_u': 10000 points, more than max_points \(64\)"):
+        Servo("pcsh", parameters(real_robot=True, goal_u=list(many), goal_v=list(many)))
+    servo = real_servo("pcsh")
+
+    def no_law(*args, **kwargs):
+        raise AssertionError("a law was built")
+
+    monkeypatch.setattr(servo_module, "make_law", no_law)
+    assert servo.set_goal(many, many) == "10000 goal points, more than max_points (64)"
+    assert servo.readiness == ControllerStatus.WAITING_FOR_GOAL and servo.goal_points is None
+    assert servo.capture_goal(Features(T0_NS, "", 0, 0, many, many, np.zeros(0)), T0_NS) == "10000 points, more than max_points (64)"
+    monkeypatch.undo()
+    servo = real_servo("pcsh")
+    d = servo.decide(Features(T0_NS, "", 0, 0, many, many, np.ones(many.size)), T0_NS)
+    assert d.code == ControllerStatus.MALFORMED_INPUT and d.message == "10000 points, more than max_points (64)"
+
+
+def test_every_zero_twist_is_stamped_with_the_node_clock_and_never_before_its_measurement():
+    """A consumer that drops old commands must not drop a stop: stale features get a zero twist stamped
+    now, not with their stamp; a law failure on a measurement one period ahead of the clock (lockstep,
+    before its /clock) is stamped with the measurement; a twist with the features' stamp."""
+    servo = ready_servo("ibvs", command_timeout_s=0.25)
+    now = T0_NS + 3600 * 10**9
+    stale = servo.decide(features(GOOD_F, GOOD_Z, stamp=T0_NS), now)
+    assert stale.code == ControllerStatus.STALE_INPUT and stale.stamp_ns == now
+    assert "different clocks" in stale.message
+    ok = servo.decide(features(GOOD_F, GOOD_Z, iteration=1, stamp=now - 10**6), now)
+    assert ok.code == ControllerStatus.OK and ok.stamp_ns == now - 10**6
+    x = np.full(4, 10.0)
+    late = servo.decide(Features(now - 10**6, "", 0, 2, x, x, np.ones(4)), now)
+    assert late.code == ControllerStatus.LAW_FAILURE and late.stamp_ns == now
+    ahead = servo.decide(Features(now + 31_250_000, "", 0, 3, x, x, np.ones(4)), now)
+    assert ahead.code == ControllerStatus.LAW_FAILURE and ahead.stamp_ns == now + 31_250_000
+    bad = servo.decide(features(GOOD_F, iteration=4, stamp=now - 10**6), now)  # no depth in mode true
+    assert bad.code == ControllerStatus.MALFORMED_INPUT and bad.stamp_ns == now
+
+
+def test_camera_info_with_every_frame_does_not_restart_the_law():
+    """A camera driver sends camera_info with every frame: the same intrinsics again keep the law's state."""
+    servo = ready_servo("kd", depth_mode="goal")
+    fresh = ready_servo("kd", depth_mode="goal")
+    for k, g in enumerate((GOOD_F, GOOD_F + 3.0, GOOD_F)):
+        assert servo.set_intrinsics(Intrinsics(SCENE.focal_px, SCENE.focal_px)) is None
+        a = servo.decide(features(g, iteration=k, stamp=T0_NS + k), T0_NS + k)
+        np.testing.assert_array_equal(a.twist, fresh.decide(features(g, iteration=k, stamp=T0_NS + k), T0_NS + k).twist)
