@@ -1,6 +1,10 @@
 """Controller nodes in-process: the twist is the core law's, bad and stale input give a zero twist and a
 status while the node keeps running, limits keep the direction, intrinsics with fx != fy and an
-off-centre principal point are handled, and a fixed-rate camera stand-in converges like lockstep.
+off-centre principal point are handled, and a fixed-rate camera stand-in converges like lockstep. With
+the node's own defaults (a real robot's): a camera driver's camera_info stream is used, ~/enable
+engages and disengages, ~/capture_goal teaches the goal that a dumped parameter file brings back,
+regulation holds and resumes, servoing starts without a step, stops carry the node's clock, and a goal
+or a feature message beyond max_points is refused.
 
 Each test: a private rclpy context on its own ROS_DOMAIN_ID, a SingleThreadedExecutor stepped with
 spin_once, fixed stamps on simulated time (the harness publishes /clock).
@@ -525,3 +529,169 @@ def test_fixed_rate_camera_with_anisotropic_intrinsics_converges_as_in_lockstep(
     ref_errors = np.mean(np.linalg.norm(ref.trajectory.features_true[:K + 1, 0] - scene.goal_features, axis=-1), axis=-1)
     np.testing.assert_allclose(errors, ref_errors, rtol=1e-7, atol=1e-7)
     assert errors[K] < 1.0 <= errors[K - 1]  # success at the same iteration
+
+
+# --- a real robot: the node's own defaults ---------------------------------------------------------
+
+def call(h, srv_type, name, request):
+    """Call the controller's service ``name`` from the harness node; its response."""
+    client = h.io.create_client(srv_type, f"/{h.node.get_name()}/{name}")
+    h.step.until(client.service_is_ready, what=f"service {name}")
+    future = client.call_async(request)
+    h.step.until(future.done, what=f"{name} response")
+    h.io.destroy_client(client)
+    return future.result()
+
+
+def goal_plus(px):
+    """The goal's image coordinates with every point px [px] to the right (mean error px)."""
+    return (*SIM_CAMERA.from_core(SCENE.goal_features + [px, 0.0]), SCENE.goal_depths)
+
+
+def test_a_camera_drivers_best_effort_volatile_camera_info_is_matched_and_used(harness):
+    """The issue's `ros2 topic pub -r 2 camera_info` (a camera driver's stream, best effort or reliable,
+    volatile) meets the default camera_info QoS: matched, no incompatible QoS, the node gets ready."""
+    from rclpy.qos import ReliabilityPolicy
+
+    h = harness(method="pcsh", real_robot=True, camera=ANISOTROPIC)
+    assert h.info_pub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert h.info_pub.qos_profile.durability == DurabilityPolicy.VOLATILE
+    assert h.info_pub.get_subscription_count() == 1
+    reliable = h.io.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.STREAM)  # usb_cam's default
+    h.step.until(lambda: reliable.get_subscription_count() == 1, what="a reliable volatile publisher matched")
+    assert h.last_status_code() == ControllerStatus.DISENGAGED and h.node.servo.readiness == ControllerStatus.WAITING_FOR_FEATURES
+
+
+def test_enable_engages_and_disengaging_sends_one_zero_twist_then_nothing(harness):
+    from std_srvs.srv import SetBool
+
+    h = harness(method="ibvs", real_robot=True, sim_time=False, max_linear_accel=math.inf, max_angular_accel=math.inf)
+    assert h.statuses[-1].code == ControllerStatus.DISENGAGED and "~/enable" in h.statuses[-1].message
+    now = h.node.get_clock().now().nanoseconds
+    twist, status = h.send(*goal_plus(20.0), stamp=now, twist=False)
+    assert status.code == ControllerStatus.DISENGAGED and status.error_px == pytest.approx(20.0) and not h.twists
+    response = call(h, SetBool, "enable", SetBool.Request(data=True))
+    assert response.success and response.message == "engaged"
+    twist, status = h.send(*goal_plus(20.0), iteration=1, stamp=h.node.get_clock().now().nanoseconds)
+    assert status.code == ControllerStatus.OK and twist[0] > 0
+    before = h.node.get_clock().now().nanoseconds
+    response = call(h, SetBool, "enable", SetBool.Request(data=False))
+    assert response.success and "zero twist" in response.message
+    h.step.until(lambda: len(h.twists) == 2 and h.last_status_code() == ControllerStatus.DISENGAGED, what="the stop")
+    assert np.array_equal(twist_array(h.twists[-1].twist), np.zeros(6)) and stamp_ns(h.twists[-1].header.stamp) >= before
+    twist, status = h.send(*goal_plus(20.0), iteration=2, stamp=h.node.get_clock().now().nanoseconds, twist=False)
+    h.step.spin_for(0.3)  # past command_timeout_s: no watchdog stop either
+    assert status.code == ControllerStatus.DISENGAGED and len(h.twists) == 2
+    assert call(h, SetBool, "enable", SetBool.Request(data=False)).message == "already disengaged"
+
+
+def test_the_empty_goal_parameters_have_a_value(harness):
+    """`ros2 param get goal_u` said "Parameter not set" and `ros2 param dump` printed nothing."""
+    h = harness(method="pcsh", real_robot=True, goal=False)
+    for name in ("goal_u", "goal_v", "goal_depth"):
+        param = h.node.get_parameter(name)
+        assert param.type_ == Parameter.Type.DOUBLE_ARRAY and list(param.value) == []
+    assert all(p.type_ != Parameter.Type.NOT_SET for p in h.node.get_parameters_by_prefix("").values())
+
+
+def test_capture_goal_teaches_the_goal_which_a_dumped_parameter_file_brings_back(harness, context, tmp_path):
+    import yaml
+    from rcl_interfaces.msg import ParameterType
+    from std_srvs.srv import Trigger
+
+    h = harness(method="ibvs", real_robot=True, goal=False)
+    assert not call(h, Trigger, "capture_goal", Trigger.Request()).success  # no features yet
+    taught = goal_plus(7.0)
+    h.send(*taught, stamp=T0_NS, twist=False)
+    response = call(h, Trigger, "capture_goal", Trigger.Request())
+    assert response.success and "4 points" in response.message, response.message
+    values = {p.name: list(p.value) for p in h.node.get_parameters(["goal_u", "goal_v", "goal_depth"])}
+    assert values == {"goal_u": list(taught[0]), "goal_v": list(taught[1]), "goal_depth": list(taught[2])}
+    h.until_ready()
+    assert h.last_status_code() == ControllerStatus.DISENGAGED
+    _, status = h.send(*taught, iteration=1, stamp=T0_NS, twist=False)
+    assert status.error_px == 0.0
+    refused = h.node.set_parameters([Parameter("goal_u", value=[1.0, 2.0, 3.0])])[0]
+    assert not refused.successful and "capture_goal" in refused.reason
+    h.set_clock(T0_NS + 10**9)  # the latest features are now 1 s old: refused
+    response = call(h, Trigger, "capture_goal", Trigger.Request())
+    assert not response.success and "s old" in response.message
+
+    dumped = {}  # what `ros2 param dump` writes
+    for name, p in h.node.get_parameters_by_prefix("").items():
+        value = p.get_parameter_value()
+        assert value.type != ParameterType.PARAMETER_NOT_SET, name
+        dumped[name] = list(p.value) if isinstance(p.value, (list, tuple)) or hasattr(p.value, "typecode") else p.value
+    path = tmp_path / "ibvs_node.yaml"
+    path.write_text(yaml.safe_dump({f"/{h.node.get_name()}": {"ros__parameters": dumped}}))
+    h.close()
+    again = ControllerNode("ibvs", context=context, cli_args=["--ros-args", "--params-file", str(path)])
+    try:
+        for mine, theirs in zip(again.servo.goal_points, taught):
+            np.testing.assert_array_equal(mine, theirs)
+        assert "/" + contract.GOAL_FEATURES not in {s.topic_name for s in again.subscriptions}  # the goal is given
+    finally:
+        again.destroy_node()
+
+
+def test_regulation_holds_at_success_and_servoes_again_when_the_target_moves(harness):
+    """A real detector's episode is 0 forever: after a success, the target 20 px away is servoed again."""
+    h = harness(method="pcsh", real_robot=True, start_enabled=True, max_linear_accel=math.inf,
+                max_angular_accel=math.inf, success_px=1.0, resume_px=3.0)
+    expected = [(0.5, ControllerStatus.HALTED_SUCCESS), (2.0, ControllerStatus.HALTED_SUCCESS),
+                (20.0, ControllerStatus.OK), (2.0, ControllerStatus.OK), (0.8, ControllerStatus.HALTED_SUCCESS)]
+    for k, (px, code) in enumerate(expected):
+        twist, status = h.send(*goal_plus(px), iteration=k, stamp=T0_NS + k)
+        assert status.code == code, (px, status.message)
+        assert (np.linalg.norm(twist) > 0) == (code == ControllerStatus.OK), px
+
+
+def test_servoing_starts_without_a_step_in_the_command(harness):
+    h = harness(method="ibvs", real_robot=True, start_enabled=True, max_linear_accel=0.5, max_angular_accel=1.0)
+    previous = np.zeros(6)
+    for k in range(4):
+        twist, status = h.send(*goal_plus(20.0), iteration=k, stamp=T0_NS + k)
+        assert status.code == ControllerStatus.OK and np.linalg.norm(twist) > 0
+        assert np.linalg.norm(twist[:3] - previous[:3]) <= 0.5 / RATE_HZ * (1 + 1e-9)
+        assert np.linalg.norm(twist[3:] - previous[3:]) <= 1.0 / RATE_HZ * (1 + 1e-9)
+        previous = twist
+    assert "acceleration limited" in status.message
+
+
+def test_the_stop_answering_stale_features_carries_the_node_clock(harness):
+    """A consumer that drops old commands must not drop the stop."""
+    h = harness(method="ibvs", command_timeout_s=0.25)
+    h.set_clock(T0_NS + 10**9)
+    twist, status = h.send(GX, GY, GOOD_Z, stamp=T0_NS)
+    assert status.code == ControllerStatus.STALE_INPUT and np.array_equal(twist, np.zeros(6))
+    assert stamp_ns(h.twists[-1].header.stamp) == T0_NS + 10**9 and stamp_ns(status.header.stamp) == T0_NS
+
+
+def test_features_on_another_clock_are_named_so_on_the_status(harness):
+    """A node on wall time fed sim-time stamps (use_sim_time on one side only): every answer is a zero
+    twist stamped with the wall clock and a status that says the clocks differ."""
+    h = harness(method="pcsh", real_robot=True, start_enabled=True, sim_time=False)
+    before = h.node.get_clock().now().nanoseconds
+    twist, status = h.send(GX, GY, GOOD_Z, stamp=T0_NS)
+    assert status.code == ControllerStatus.STALE_INPUT and "different clocks (use_sim_time" in status.message
+    assert np.array_equal(twist, np.zeros(6)) and stamp_ns(h.twists[-1].header.stamp) >= before
+
+
+def test_max_points_refuses_a_huge_goal_and_huge_features_with_a_status(harness, context):
+    many = np.linspace(-300.0, 300.0, 10_000)
+    with pytest.raises(ParameterError, match=r"10000 points, more than max_points \(64\)"):
+        ControllerNode("pcsh", context=context, parameter_overrides=[Parameter("goal_u", value=list(many)),
+                                                                     Parameter("goal_v", value=list(many))])
+    h = harness(method="pcsh", real_robot=True, start_enabled=True)
+    n = len(h.statuses)
+    h.goal_pub.publish(features_msg(FeaturePoints, many, many))
+    h.step.until(lambda: any("max_points" in s.message for s in h.statuses[n:]), what="the refusal")
+    assert h.last_status_code() == ControllerStatus.WAITING_FOR_GOAL
+    assert list(h.node.get_parameter("goal_u").value) == []  # no goal in force
+    h.goal_pub.publish(features_msg(FeaturePoints, *goal_plus(0.0)))
+    h.until_ready()
+    twist, status = h.send(many, many, np.ones(many.size))
+    assert status.code == ControllerStatus.MALFORMED_INPUT and "more than max_points (64)" in status.message
+    assert np.array_equal(twist, np.zeros(6))
+    twist, status = h.send(*goal_plus(20.0), iteration=1)  # still servoing
+    assert status.code == ControllerStatus.OK
