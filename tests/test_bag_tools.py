@@ -397,9 +397,14 @@ def test_a_camera_pipeline_bag_without_simulator_truth(tmp_path, capsys, ros_dom
     assert code == 1 and "cannot check: measurement 0 has no features_true (the simulator's truth is needed)" in out
     code, out, err = cli(capsys, "plot", path, "--out", tmp_path / "figs")
     assert code == 0 and len(list((tmp_path / "figs").glob("*.png"))) == 4
-    # The controller converts the raw coordinates back with camera_info: the engine's twists, unsaturated.
-    code, out, err = cli(capsys, "replay", "--json", path, "--controller", "pcsh", "--param", "max_linear_speed=.inf",
-                         "--param", "max_angular_speed=.inf", "--tolerance", "1e-6")
+    # The controller converts the raw coordinates back with camera_info: the engine's twists, unsaturated. A
+    # bag without EpisodeInfo replays with the node's defaults: here the engine's calibrated gains, no ramp.
+    from vs_core.gains import default_gains_path
+
+    engine_like = [f"gains_file={default_gains_path()}", "max_linear_speed=.inf", "max_angular_speed=.inf",
+                   "max_linear_accel=.inf", "max_angular_accel=.inf"]
+    code, out, err = cli(capsys, "replay", "--json", path, "--controller", "pcsh",
+                         *[arg for item in engine_like for arg in ("--param", item)], "--tolerance", "1e-6")
     doc = json.loads(out)[0]
     assert doc["steps"] == rows[0]["iterations"] + 1 and doc["compared"] == doc["steps"]
     assert doc["first_differing_iteration"] in (None, rows[0]["iterations"])  # the halting step: the engine stops
