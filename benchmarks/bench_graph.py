@@ -61,6 +61,18 @@ def graph_rate(method: str, steps: int, bags: bool, workdir: Path) -> float:
     return steps / (stamps[1] - stamps[0])
 
 
+def simulator_args() -> list[str]:
+    """``-p name:=value`` of vs_controllers.parameters.SIMULATOR_PARAMETERS (a controller in the simulator's loop)."""
+    from vs_controllers.parameters import SIMULATOR_PARAMETERS
+
+    def text(value):
+        if isinstance(value, bool):
+            return str(value).lower()
+        return ".inf" if value == math.inf else str(value)
+
+    return [arg for name, value in SIMULATOR_PARAMETERS.items() for arg in ("-p", f"{name}:={text(value)}")]
+
+
 def loop_rate(method: str, steps: int, workdir: Path) -> float:
     """sim_node + controller only; this process starts the episode and times the measurements."""
     import rclpy
@@ -77,8 +89,8 @@ def loop_rate(method: str, steps: int, workdir: Path) -> float:
     env = {**os.environ, "ROS_DOMAIN_ID": str(domains[0]), "VS_PARENT_PID": str(os.getpid())}
     procs = [graph.NodeProcess("sim", [str(graph.executable("vs_sim", "sim_node")), "--ros-args", "-p", "lockstep:=true",
                                        "-p", "rate_hz:=32.0"], env, workdir / "loop-sim.log").start(),
-             graph.NodeProcess("controller", [str(graph.controller_executable(method)), "--ros-args", "-p",
-                                              "use_sim_time:=true", "-p", "input_qos:=reliable", "-p",
+             graph.NodeProcess("controller", [str(graph.controller_executable(method)), "--ros-args",
+                                              *simulator_args(), "-p", "use_sim_time:=true", "-p",
                                               "control_rate_hz:=32.0", "-p", "success_px:=0.0"],
                                env, workdir / "loop-controller.log").start()]
     context = Context()
@@ -249,6 +261,7 @@ def latency(method: str, seconds: float) -> tuple[float, float, int]:
     rclpy.init(context=context, domain_id=domains[0], signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = ControllerNode(method, context=context, parameter_overrides=[
+            Parameter("start_enabled", value=True), Parameter("camera_info_qos", value="latched"),
             Parameter("control_rate_hz", value=RATE_HZ), Parameter("max_linear_speed", value=math.inf),
             Parameter("max_angular_speed", value=math.inf), Parameter("success_px", value=0.0)])
         io = rclpy.create_node("bench_io", context=context)
