@@ -1,6 +1,8 @@
 # Parameters of the controller nodes (ibvs_node, vs25d_node, kd_node, pcsh_node; one implementation).
-# Each: type, default, unit, description, validation. The node declares them read-only and refuses a
-# value outside its rule at start-up, naming the parameter and the allowed range (vs_graph.params).
+# Each: type, default, unit, description, validation. The node declares them read-only (but goal_u,
+# goal_v, goal_depth, which only the node writes) and refuses a value outside its rule at start-up,
+# naming the parameter and the allowed range (vs_graph.params). The defaults are a real robot's
+# (docs/real-robot.md); the simulator's episodes set vs_controllers.parameters.SIMULATOR_PARAMETERS.
 control_rate_hz:
   type: double
   default: 30.0
