@@ -153,7 +153,9 @@ def test_an_unusable_goal_is_refused_with_the_reason():
     servo.set_intrinsics(SIM_CAMERA)
     problem = servo.set_goal([1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0], ())
     assert problem == "4 u, 3 v, 0 depth values"
-    assert servo.readiness == ControllerStatus.WAITING_FOR_GOAL
+    assert servo.readiness == ControllerStatus.WAITING_FOR_GOAL and servo.goal_points is None  # none in force
+    assert servo.set_goal([1.0, np.nan, 3.0], [1.0, 2.0, 3.0], ()) == "NaN or inf in the points"
+    assert servo.set_goal([1.0, 2.0], [1.0, 2.0], ()) == "a goal needs at least 3 points, got 2"
     assert servo.decide(features(GOOD_F, GOOD_Z), T0_NS).code == ControllerStatus.WAITING_FOR_GOAL
 
 

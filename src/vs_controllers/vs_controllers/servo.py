@@ -146,17 +146,28 @@ class Servo:
 
     def set_goal(self, x, y, depth=()) -> str | None:
         """The goal features: image coordinates x, y (N,) [px] of the camera that the intrinsics
-        describe, depth (N,) [m] or empty for goal_depth_m. Why the goal cannot be used, or None; an
-        unusable goal leaves none in force. The same goal again changes nothing."""
+        describe, depth (N,) [m] or empty for goal_depth_m. Why the goal cannot be used, or None; a goal
+        refused for itself (more than max_points or fewer than 3 points, lengths that differ, NaN or inf,
+        a depth <= 0) leaves none in force. The same goal again changes nothing."""
         x, y, depth = (np.asarray(a, dtype=float).ravel() for a in (x, y, depth))
-        if max(x.size, y.size) > self.max_points:
+        problem = self._goal_problem(x, y, depth)
+        if problem is not None:
             self._goal_points = None
             self._rebuild()
-            return f"{max(x.size, y.size)} goal points, more than max_points ({self.max_points})"
+            return problem
         if self._goal_points is not None and all(np.array_equal(a, b) for a, b in zip((x, y, depth), self._goal_points)):
             return None
         self._goal_points = (x, y, depth)
         return self._rebuild()
+
+    def _goal_problem(self, x: np.ndarray, y: np.ndarray, depth: np.ndarray) -> str | None:
+        if max(x.size, y.size) > self.max_points:
+            return f"{max(x.size, y.size)} goal points, more than max_points ({self.max_points})"
+        if x.size != y.size or depth.size not in (0, x.size):
+            return f"{x.size} u, {y.size} v, {depth.size} depth values"
+        if x.size < 3:
+            return f"a goal needs at least 3 points, got {x.size}"
+        return check_points(x, y, depth, x.size, need_depth=False)
 
     def set_intrinsics(self, intrinsics: Intrinsics) -> str | None:
         """The camera's intrinsics. Why the goal cannot be used with them, or None. The same intrinsics
@@ -197,17 +208,14 @@ class Servo:
         problem = None
         if self._goal_points is not None and self._intrinsics is not None:
             x, y, depth = self._goal_points
-            if x.size != y.size or depth.size not in (0, x.size):
-                problem = f"{x.size} u, {y.size} v, {depth.size} depth values"
-            else:
-                if depth.size == 0:
-                    depth = np.full(x.size, self.params["goal_depth_m"])
-                try:
-                    goal = Goal(self._intrinsics.to_core(x, y), depth, self._intrinsics.focal_px)
-                    self._law = make_law(self.method, goal, self.gains, self.params["interaction"])
-                    self._goal = goal
-                except ValueError as exc:
-                    problem = str(exc)
+            if depth.size == 0:
+                depth = np.full(x.size, self.params["goal_depth_m"])
+            try:
+                goal = Goal(self._intrinsics.to_core(x, y), depth, self._intrinsics.focal_px)
+                self._law = make_law(self.method, goal, self.gains, self.params["interaction"])
+                self._goal = goal
+            except ValueError as exc:
+                problem = str(exc)
         if self._goal_points is None or (self._law is None and self._intrinsics is not None):
             self.readiness = ControllerStatus.WAITING_FOR_GOAL
         elif self._intrinsics is None:
