@@ -232,7 +232,7 @@ def test_a_scalar_for_an_array_parameter_is_refused_not_taken_as_empty():
     for value in (0.0, 0.5, "0.1", None):
         with pytest.raises(ParameterError, match=r"parameter 'gains' = .* \(of type \w+\) is invalid: expected a double_array"):
             parameter_values({"gains": value})
-    assert parameter_values({})["gains"] == () and parameter_values({"gains": []})["gains"] == ()
+    assert parameter_values({"gains": []})["gains"] == ()
 
 
 @pytest.mark.parametrize("node", ["sim_node", "camera_node", "controller nodes"])

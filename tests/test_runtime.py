@@ -4,6 +4,8 @@ import os
 
 import pytest
 
+from vs_controllers.parameters import GOAL_PARAMETERS
+
 pytestmark = pytest.mark.node
 
 
@@ -96,7 +98,12 @@ def test_every_parameter_of_every_node_is_refused_at_run_time_with_a_reason(ros_
             before = values()
             results = node.set_parameters([Parameter(n, value=1e300) for n in node.cfg])
             assert [r.successful for r in results] == [False] * len(node.cfg)
-            assert all("read-only" in r.reason for r in results), [r.reason for r in results]
+            writable = GOAL_PARAMETERS if make == "controller" else ()  # the node writes the goal in force
+            assert all("read-only" in r.reason for n, r in zip(node.cfg, results) if n not in writable), \
+                [r.reason for r in results]
+            if writable:
+                goal = node.set_parameters([Parameter(n, value=[1.0, 2.0, 3.0]) for n in writable])
+                assert not any(r.successful for r in goal) and all("goal in force" in r.reason for r in goal)
             assert values() == before
         finally:
             node.destroy_node()
