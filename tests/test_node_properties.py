@@ -32,6 +32,7 @@ from feature_strategies import CAMERA, GOAL, TIMEOUT_NS, damaged, features_bytes
 from ros_helpers import Stepper, features_msg, private_context
 from vs_controllers import controller_node
 from vs_controllers.controller_node import ControllerNode
+from vs_controllers.parameters import SIMULATOR_PARAMETERS
 from vs_graph import cdr, contract, wire
 from vs_graph.convert import to_stamp
 from vs_metrics.metrics_node import MetricsNode
@@ -59,7 +60,8 @@ class ControllerProbe:
 
     def __init__(self, context, keep: bool = True):
         self.node = ControllerNode("ibvs", context=context, parameter_overrides=[
-            Parameter("use_sim_time", value=True), Parameter("input_qos", value="reliable"),
+            *(Parameter(k, value=v) for k, v in SIMULATOR_PARAMETERS.items()),
+            Parameter("use_sim_time", value=True),
             Parameter("control_rate_hz", value=RATE_HZ), Parameter("command_timeout_s", value=TIMEOUT_NS / 1e9),
             Parameter("log_throttle_s", value=3600.0)])
         self.io = rclpy.create_node("probe", context=context)
