@@ -88,7 +88,7 @@ def node_work(detector: MarkerDetector, msg, K: np.ndarray, sensor: Sensor):
     grey = image_to_mono8(msg)
     det = detector.detect(grey)
     if det.ok:
-        corner_depths(det.corners, K, None, 0.1)
+        corner_depths(det.corners, K, 0.1)
         sensor.to_core(det.corners)
     return det
 
@@ -156,7 +156,7 @@ def library_loop(width: int, height: int, method: str, task: str, value: float, 
         if not det.ok:
             raise RuntimeError(f"{method} {task} {value}: marker lost at step {k}")
         f = sensor.to_core(det.corners)[None]
-        z = corner_depths(det.corners, sensor.K, None, scene.target_size_m)[None]
+        z = corner_depths(det.corners, sensor.K, scene.target_size_m)[None]
         out = law(f, z, state)
         state = out.state
         T = T @ se3_exp(out.twist)

@@ -3,12 +3,15 @@ renderer (vs_sim.render) against exact areas and projections, the detector (vs_p
 against the simulator's exact projections over many poses, with and without image noise, and the
 cases that must give no features."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from vs_core import tasks
 from vs_core.camera import project
 from vs_core.geometry import make_pose, so3_exp
+from vs_core.lens import Distortion
 from vs_core.marker import Marker
 from vs_core.scene import Scene, camera_points
 from vs_perception.detect import (
@@ -24,6 +27,13 @@ DETECTOR = MarkerDetector()
 NOISY = Appearance(noise_sigma=4.0, blur_sigma_px=0.8)
 """Image noise of the accuracy test: sigma 4 grey levels (2% of the print's contrast) and a blur of
 0.8 px, about what a good machine-vision camera gives at this exposure."""
+LENSES = {
+    "plumb_bob": Distortion("plumb_bob", (-0.28, 0.09, 0.0008, -0.0012, -0.015)),
+    "rational_polynomial": Distortion("rational_polynomial", (0.9, 0.35, 0.0006, -0.0004, 0.01, 1.2, 0.6, 0.05)),
+    "equidistant": Distortion("equidistant", (-0.02, 0.006, -0.004, 0.001)),
+}
+"""Strong lenses of each model (a wide-angle lens's barrel distortion: the image's corners move by
+90 to 120 px on the 1024 px sensor)."""
 
 
 # --- the renderer ---------------------------------------------------------------------------------
@@ -89,11 +99,14 @@ def test_marker_corners_are_the_cores_projections_of_the_target_points():
     np.testing.assert_allclose(RENDERER.sensor.from_core(RENDERER.sensor.to_core(xy)), xy, atol=1e-9)
 
 
-def _ray_cast(renderer, T_wc):
-    """Reference renderer: one ray per pixel centre, intersected with the sheet's plane in front of
-    the camera, nearest texel (what ``render`` computes with supersampling 1)."""
+def _ray_cast(renderer, T_wc, offset=(0.0, 0.0)):
+    """Reference renderer: one ray per pixel (its centre + ``offset``), traced back through the lens
+    exactly (``Sensor.undistort``) and intersected with the sheet's plane in front of the camera,
+    nearest texel (what ``render`` computes with supersampling 1)."""
     s, a, m = renderer.sensor, renderer.appearance, renderer.marker
-    x, y = np.meshgrid(np.arange(s.width, dtype=float), np.arange(s.height, dtype=float))
+    x, y = np.meshgrid(np.arange(s.width, dtype=float) + offset[0], np.arange(s.height, dtype=float) + offset[1])
+    if not s.distortion.is_identity:
+        x, y = np.moveaxis(s.undistort(np.stack([x, y], -1)), -1, 0)
     d_c = np.stack([(x - s.cx) / s.fx, (y - s.cy) / s.fy, np.ones_like(x)], -1)
     R, c = T_wc[:3, :3], T_wc[:3, 3]
     d_w = d_c @ R.T
@@ -132,6 +145,54 @@ def test_render_matches_a_ray_cast_reference(name, pose):
     mismatch = np.count_nonzero(image != reference)
     assert mismatch <= 0.001 * image.size, (name, mismatch)
     assert np.count_nonzero(reference != round(r.appearance.background)) > 100, name  # the sheet is in view
+
+
+SMALL_LENSES = {
+    "plumb_bob": Distortion("plumb_bob", (-0.3, 0.1, 0.001, -0.002, 0.0)),
+    "rational_polynomial": Distortion("rational_polynomial", (0.6, 0.2, 0.0, 0.001, 0.0, 0.9, 0.3, 0.0)),
+    "equidistant": Distortion("equidistant", (0.05, -0.02, 0.004, -0.001)),
+}
+
+
+@pytest.mark.parametrize("model", SMALL_LENSES)
+def test_render_through_a_lens_matches_a_ray_cast_reference(model):
+    """A distorted sensor: each pixel is the texel its ray meets, the ray traced back through the lens
+    (cv2.undistortPoints) exactly, as the reference does; where the sheet is, the marker's corners
+    are where the lens images them."""
+    sensor = Sensor(320, 240, 300.0, 300.0, 160.5, 118.0, SMALL_LENSES[model])
+    r = MarkerRenderer(sensor=sensor, appearance=Appearance(supersampling=1))
+    T = make_pose(so3_exp(np.array([0.15, -0.1, 0.4])), np.array([-0.2, -0.1, 0.7]))  # near the right edge
+    image, reference = r.render(T), _ray_cast(r, T)
+    assert np.count_nonzero(image != reference) <= 0.001 * image.size
+    assert np.count_nonzero(reference != round(r.appearance.background)) > 1000
+    raw, rectified = r.corners(T)[0], r.corners(T, rectified=True)[0]
+    np.testing.assert_allclose(raw, sensor.distort(rectified))
+    assert np.max(np.abs(raw - rectified)) > 10.0  # the lens moves them
+    assert np.count_nonzero(image != MarkerRenderer(sensor=dataclasses.replace(sensor, distortion=Distortion()),
+                                                    appearance=Appearance(supersampling=1)).render(T)) > 500
+
+
+def test_supersamples_through_a_lens_are_the_exact_trace():
+    """Supersampling 3 through a lens: the mean over the 9 samples of each pixel (their rectified
+    positions from a Taylor expansion about the pixel centre) is the mean of 9 exactly traced rays."""
+    sensor = Sensor(160, 120, 150.0, 150.0, 79.5, 59.5, SMALL_LENSES["plumb_bob"])
+    appearance = Appearance(supersampling=3)
+    r = MarkerRenderer(sensor=sensor, appearance=appearance)
+    T = make_pose(so3_exp(np.array([0.1, 0.2, 0.7])), np.array([0.05, 0.08, 0.9]))
+    from vs_sim.render import sample_offsets
+
+    one = MarkerRenderer(sensor=sensor, appearance=Appearance(supersampling=1))
+    exact = np.mean([_ray_cast(one, T, offset).astype(np.float32) for offset in sample_offsets(3)], axis=0)
+    exact = np.clip(np.rint(exact), 0, 255).astype(np.uint8)
+    image = r.render(T)
+    assert np.count_nonzero(image != exact) <= 0.001 * image.size
+    assert np.count_nonzero((image != image.min()) & (image != image.max()) & (image != round(appearance.background))) > 100
+
+
+def test_a_lens_that_folds_over_the_sensor_is_refused():
+    folding = Sensor(320, 240, 200.0, 200.0, 159.5, 119.5, Distortion("plumb_bob", (-0.5, 0.0, 0.0, 0.0, 0.0)))
+    with pytest.raises(ValueError, match="not invertible over the 320 x 240 px sensor"):
+        MarkerRenderer(sensor=folding)
 
 
 def test_nothing_outside_the_sensor_or_behind_the_camera_is_seen():
@@ -218,6 +279,48 @@ def test_detected_corners_match_the_exact_projections_over_many_poses(appearance
     assert median < median_max and worst < worst_max
 
 
+def _distorted_poses(renderer, n, seed):
+    """n poses as ``accuracy_poses``, the marker's corners 12 px inside the distorted image."""
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        w = np.r_[rng.normal(scale=np.radians(20), size=2), rng.uniform(-np.pi, np.pi)]
+        t = np.r_[rng.uniform(-0.25, 0.25, size=2), rng.uniform(-1.0, 0.9)]
+        T = make_pose(so3_exp(w), t)
+        xy, z = renderer.corners(T)
+        if np.all(z > 0) and np.all(renderer.sensor.inside(xy, 12.0)):
+            out.append(T)
+    return out
+
+
+def distorted_corner_errors(model, appearance, n, seed=13):
+    """Detector corner errors [px] in the rectified image, on n rendered images through lens ``model``
+    (every detection must succeed), and the same with the edge lines fitted in the raw image and
+    only the corners undistorted."""
+    sensor = dataclasses.replace(Sensor(), distortion=LENSES[model])
+    renderer = MarkerRenderer(sensor=sensor, appearance=appearance)
+    errors, straight = [], []
+    for k, T in enumerate(_distorted_poses(renderer, n, seed)):
+        image = renderer.render(T, seed=5, iteration=k)
+        truth = renderer.corners(T, rectified=True)[0]
+        det = DETECTOR.detect(image, sensor.lens)
+        assert det.ok, (model, k, det.message)
+        np.testing.assert_allclose(det.image_corners, sensor.distort(det.corners))
+        errors.append(np.linalg.norm(det.corners - truth, axis=-1))
+        straight.append(np.linalg.norm(sensor.undistort(DETECTOR.detect(image).corners) - truth, axis=-1))
+    return np.concatenate(errors), np.concatenate(straight)
+
+
+def test_detected_corners_through_a_lens_are_the_rectified_projections():
+    """Through a strong lens, the detector's corners are the pinhole projections of K (the laws'
+    model) within the accuracy test's bounds; fitting the edges as straight lines in the raw image,
+    where they are bent, and undistorting only the corners is off by far more. (The accuracy test
+    over many poses and every lens model is in the node tier: tests/test_perception_nodes.py.)"""
+    errors, straight = distorted_corner_errors("plumb_bob", Appearance(), 5)
+    assert np.median(errors) < 0.02 and np.max(errors) < 0.1, (np.median(errors), np.max(errors))
+    assert np.max(straight) > 3 * np.max(errors)
+
+
 def test_edge_fit_removes_the_bias_of_cornersubpix_alone(record_property):
     """cornerSubPix alone pulls the outer corners into the marker by tenths of a pixel; the edge fit
     does not (the reason it is the default)."""
@@ -256,15 +359,15 @@ def test_corner_depths_from_the_marker_pose():
     worst = 0.0
     for k, T in enumerate(POSES[:80]):
         det = DETECTOR.detect(RENDERER.render(T))
-        z = corner_depths(det.corners, RENDERER.sensor.K, None, SCENE.target_size_m)
+        z = corner_depths(det.corners, RENDERER.sensor.K, SCENE.target_size_m)
         z_true = camera_points(T, SCENE.target_points)[:, 2]
         worst = max(worst, float(np.max(np.abs(z / z_true - 1.0))))
     assert worst < 0.01, worst
     # Face-on, where OpenCV's SOLVEPNP_IPPE_SQUARE returns NaN, the closed form is exact.
     det = DETECTOR.detect(RENDERER.render(np.eye(4)))
-    np.testing.assert_allclose(corner_depths(det.corners, RENDERER.sensor.K, None, 0.1), 1.4, rtol=1e-3)
+    np.testing.assert_allclose(corner_depths(det.corners, RENDERER.sensor.K, 0.1), 1.4, rtol=1e-3)
     collinear = np.array([[100.0, 100.0], [200.0, 100.0], [300.0, 100.0], [400.0, 100.0]])
-    assert corner_depths(collinear, RENDERER.sensor.K, None, 0.1) is None
+    assert corner_depths(collinear, RENDERER.sensor.K, 0.1) is None
 
 
 def test_edge_fit_falls_back_when_it_would_move_a_corner_far():

@@ -2,6 +2,7 @@
 spin_once, fixed stamps. What the detector publishes for good and bad images, what the camera
 publishes for a pose, and the two chained (pose -> image -> features)."""
 
+import dataclasses
 import time
 
 import numpy as np
@@ -17,6 +18,7 @@ from vs_interfaces.msg import DetectorStatus, EpisodeInfo, FeaturePoints
 from vs_core import tasks
 from vs_core.camera import project
 from vs_core.geometry import make_pose
+from vs_core.lens import Distortion
 from vs_core.marker import Marker
 from vs_core.scene import Scene, camera_points
 from vs_graph import contract
@@ -25,8 +27,9 @@ from vs_graph.image_conversion import array_to_image, image_to_array
 from vs_graph.params import ParameterError
 from vs_perception.detect import DetectionStatus
 from vs_perception.detector_node import DetectorNode
-from vs_sim.camera_node import CameraNode
+from vs_sim.camera_node import CameraNode, camera_info_of
 from vs_sim.render import Appearance, MarkerRenderer, Sensor
+from test_perception import LENSES, NOISY, distorted_corner_errors
 
 pytestmark = pytest.mark.node
 
@@ -86,8 +89,14 @@ class Probe:
     def connect(self, publisher, count=1):
         spin_until(self.executor, lambda: publisher.get_subscription_count() >= count)
 
-    def send_camera_info(self, sensor=SENSOR):
-        self.info.publish(Intrinsics(sensor.fx, sensor.fy, sensor.cx, sensor.cy).to_msg(FRAME, sensor.width, sensor.height))
+    def send_camera_info(self, sensor=SENSOR, model=None, d=None):
+        """The CameraInfo of ``sensor`` (K, its distortion), or with distortion_model / D replaced."""
+        msg = camera_info_of(sensor, FRAME)
+        if model is not None:
+            msg.distortion_model = model
+        if d is not None:
+            msg.d = list(d)
+        self.info.publish(msg)
 
     def send_episode(self, episode=3, seed=99):
         info = EpisodeInfo(episode=episode, rate_hz=RATE_HZ, seed=seed, lockstep=True)
@@ -313,3 +322,113 @@ def test_camera_then_detector_give_the_simulators_features(ros):
         X_c = camera_points(T, SCENE.target_points)
         np.testing.assert_allclose(np.stack([f.u, f.v], -1), project(X_c), atol=0.06, err_msg=task)
         assert stamp_ns(f.header.stamp) == T0_NS + k * PERIOD_NS and f.iteration == k
+
+
+# --- lens distortion -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("model", LENSES)
+def test_detector_removes_the_lens_distortion_camera_info_carries(ros, model):
+    """camera_info with plumb_bob, rational_polynomial or equidistant distortion: the detector's
+    features are the pinhole features of K (the simulator's), and the depths the true ones."""
+    detector, probe = _ready(ros)
+    sensor = dataclasses.replace(SENSOR, distortion=LENSES[model])
+    probe.send_camera_info(sensor)
+    spin_until(probe.executor, lambda: detector._lens is not None)
+    renderer = MarkerRenderer(sensor=sensor)
+    T = _pose_with_target_centre_at(850.0, 180.0)
+    assert np.max(np.abs(renderer.corners(T)[0] - renderer.corners(T, rectified=True)[0])) > 20.0
+    status = probe.send_image(renderer.render(T), iteration=1)
+    assert status.code == DetectorStatus.OK, status.message
+    spin_until(probe.executor, lambda: probe.features)
+    f = probe.features[-1]
+    X_c = camera_points(T, SCENE.target_points)
+    np.testing.assert_allclose(np.stack([f.u, f.v], -1), project(X_c), atol=0.05)
+    np.testing.assert_allclose(f.depth, X_c[:, 2], rtol=2e-3)
+
+
+def test_a_camera_info_the_detector_cannot_use_is_refused(ros):
+    """An unknown distortion model or a wrong coefficient count: a BAD_CAMERA_INFO status naming it,
+    then for every image no features (never points published as if undistorted) until a usable
+    camera_info comes."""
+    detector, probe = _ready(ros)
+    image = RENDERER.render(tasks.start_pose("t1", np.array(30.0)))
+    for k, (model, d, text) in enumerate([("fov", [0.9], "distortion model 'fov' is not supported"),
+                                          ("plumb_bob", [0.1, 0.0, 0.0, 0.0], "plumb_bob takes 5 coefficients (D), got 4")]):
+        probe.send_camera_info(model=model, d=d)
+        spin_until(probe.executor, lambda: probe.codes(DetectorStatus.BAD_CAMERA_INFO) and text in probe.codes(
+            DetectorStatus.BAD_CAMERA_INFO)[-1].message)
+        status = probe.send_image(image, iteration=k)
+        assert status.code == DetectorStatus.BAD_CAMERA_INFO and text in status.message, status.message
+    probe.executor.spin_once(timeout_sec=0.1)
+    assert probe.features == []
+    probe.send_camera_info()
+    spin_until(probe.executor, lambda: len(probe.codes(DetectorStatus.WAITING_FOR_IMAGES)) >= 2)
+    assert probe.send_image(image, iteration=5).code == DetectorStatus.OK
+    spin_until(probe.executor, lambda: probe.features)
+    assert probe.features[-1].iteration == 5
+
+
+def test_camera_node_renders_through_its_lens_and_a_detector_on_sensor_data_follows(ros):
+    """A camera shaped like a real driver's: bgr8 through a plumb_bob lens, camera_info best effort
+    with every image (its stamp, before it), frame camera_color_optical_frame. A detector on
+    sensor-data QoS, in image coordinates, gives the rectified corners of K."""
+    context, executor, nodes = ros
+    frame = "camera_color_optical_frame"
+    lens = LENSES["plumb_bob"]
+    camera = _camera(context, executor, nodes, encoding="bgr8", frame_id=frame, camera_info_qos="sensor_data",
+                     distortion_model="plumb_bob", distortion_coefficients=list(lens.coefficients))
+    detector = _detector(context, executor, nodes, camera_info_qos="sensor_data", input_qos="sensor_data",
+                         coordinates="image", estimate_depth=False)
+    probe = Probe(context, executor, nodes)
+    infos = []
+    probe.node.create_subscription(CameraInfo, contract.CAMERA_INFO, infos.append, contract.SENSOR)
+    probe.connect(probe.pose)
+    spin_until(executor, lambda: camera.count_subscribers("image") >= 2 and camera.count_subscribers(contract.CAMERA_INFO) >= 2)
+    assert probe.infos == []  # not latched: a reliable subscriber does not even match
+    sensor = dataclasses.replace(SENSOR, distortion=lens)
+    renderer = MarkerRenderer(sensor=sensor)
+    T = tasks.start_pose("t4", np.array(40.0))
+    for k in range(5):  # the first image may reach the detector before its camera_info
+        image = _send_pose(probe, T, k)
+        stamp = T0_NS + k * PERIOD_NS
+        spin_until(executor, lambda: any(stamp_ns(s.header.stamp) == stamp for s in probe.statuses))
+        if probe.features:
+            break
+    assert probe.features, [s.message for s in probe.statuses]
+    info = next(i for i in infos if stamp_ns(i.header.stamp) == stamp_ns(image.header.stamp))
+    assert (info.distortion_model, list(info.d), info.header.frame_id) == ("plumb_bob", list(lens.coefficients), frame)
+    assert list(info.k) == list(info.p[:3]) + list(info.p[4:7]) + list(info.p[8:11])  # P = K
+    assert image.encoding == "bgr8" and image.header.frame_id == frame
+    np.testing.assert_array_equal(image_to_array(image)[..., 1], renderer.render(T))
+    f = probe.features[-1]
+    assert f.header.frame_id == frame and detector.images >= 1
+    np.testing.assert_allclose(np.stack([f.u, f.v], -1), renderer.corners(T, rectified=True)[0], atol=0.05)
+
+
+@pytest.mark.parametrize("params,text", [
+    ({"distortion_coefficients": [0.1, 0.0, 0.0, 0.0]}, "plumb_bob takes 5 coefficients (or none)"),
+    ({"distortion_model": "equidistant", "distortion_coefficients": [0.1, 0.0, 0.0, 0.0, 0.0]}, "takes 4"),
+    ({"distortion_model": "fov"}, "one of plumb_bob, rational_polynomial, equidistant"),
+    ({"distortion_coefficients": [-0.5, 0.0, 0.0, 0.0, 0.0]}, "not invertible over the 1024 x 1024 px sensor"),
+])
+def test_invalid_camera_lens_parameters_are_refused_by_name(ros, params, text):
+    context, executor, nodes = ros
+    with pytest.raises(ParameterError, match=r"parameter 'distortion_\w+'") as exc:
+        _camera(context, executor, nodes, **params)
+    assert text in str(exc.value)
+
+
+@pytest.mark.parametrize("model", LENSES)
+@pytest.mark.parametrize("appearance,median_max,worst_max", [
+    (Appearance(), 0.02, 0.1),
+    (NOISY, 0.06, 0.3),
+], ids=["clean", "noise4-blur0.8"])
+def test_detected_corners_through_every_lens_over_many_poses(model, appearance, median_max, worst_max, record_property):
+    """The accuracy test of tests/test_perception.py (same bounds) through each lens model, the
+    corners compared in the rectified image (no rclpy; in this tier for its run time)."""
+    errors, _ = distorted_corner_errors(model, appearance, 25, seed=17)
+    median, worst = float(np.median(errors)), float(np.max(errors))
+    record_property("median_corner_error_px", median)
+    record_property("worst_corner_error_px", worst)
+    print(f"\n{model} {appearance}: corner error median {median:.4f} px, worst {worst:.4f} px")
+    assert median < median_max and worst < worst_max

@@ -26,6 +26,10 @@ uint8 BAD_IMAGE = 20
 # Image stamped before the first measurement of the current episode (EpisodeInfo): a late frame of an
 # earlier episode, dropped.
 uint8 STALE_IMAGE = 21
+# The latest camera_info cannot be used (a distortion model other than plumb_bob, rational_polynomial or
+# equidistant, a coefficient count that is not the model's, a K with fx or fy <= 0 or not finite):
+# images are not processed, rather than published as if undistorted, until a usable one arrives.
+uint8 BAD_CAMERA_INFO = 22
 
 # frame_id, stamp: those of the image this status answers (the node's clock time for waiting states).
 std_msgs/Header header

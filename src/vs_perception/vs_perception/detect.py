@@ -11,6 +11,13 @@ inside of the marker on the workbench's renders; the edge lines use every pixel 
 remove that bias (tests/test_perception.py records both). The caller turns the corners into core
 features with the camera's intrinsics (``vs_core.camera.image_to_core``).
 
+With a ``lens`` (``vs_core.lens.Lens``: camera_info's K, distortion model and D) the corners come
+out in the rectified image of K, where the laws' pinhole model holds: the edge points are measured
+in the raw image, along the edges as the lens bends them, then undistorted (cv2.undistortPoints,
+P = K) before the lines are fitted, so the lines are straight where the edges are; the other
+refinements undistort their corners. Without one (or with a zero D) the corners are the raw
+image's, computed exactly as for a pinhole camera.
+
 Edge fit: along each side, profiles normal to it (bilinear samples every 0.25 px, up to half a cell
 or ``edge_halfwidth_px`` either side, sides' ends within 0.6 cell of a corner left out) locate the
 edge as the centroid of the intensity gradient (the edge itself for any symmetric blur of an ideal
@@ -39,6 +46,7 @@ import cv2
 import numpy as np
 
 from vs_core.enums import LabelledIntEnum
+from vs_core.lens import Lens
 from vs_core.marker import BORDER_BITS, Marker
 
 REFINEMENTS = {
@@ -53,6 +61,8 @@ REFINEMENTS = {
 EDGE_SAMPLE_STEP_PX = 0.25
 EDGE_CORNER_GAP_CELLS = 0.6
 EDGE_PASSES = 2
+OUTLINE_POINTS = 16
+"""Points per side at which a distorted marker's outline is traced to bound the pixels it covers."""
 
 
 class DetectionStatus(LabelledIntEnum):
@@ -67,13 +77,15 @@ class DetectionStatus(LabelledIntEnum):
 
 @dataclass(frozen=True)
 class Detection:
-    """corners (4, 2) [px] in the target order when status is OK, else None; ids of every marker of
-    the dictionary seen (sorted); message: what went wrong, empty when OK."""
+    """corners (4, 2) [px] in the target order when status is OK, else None: in the rectified image
+    when detected with a lens, else the image's; image_corners: the same in the image as it came
+    (raw); ids of every marker of the dictionary seen (sorted); message: what went wrong, empty when OK."""
 
     status: DetectionStatus
     corners: np.ndarray | None
     ids: tuple[int, ...] = ()
     message: str = ""
+    image_corners: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:
@@ -149,8 +161,11 @@ class MarkerDetector:
             setattr(p, name, value)
         self._detector = cv2.aruco.ArucoDetector(marker.aruco_dictionary(), p)
 
-    def detect(self, image: np.ndarray) -> Detection:
-        """Detect the target marker in ``image`` (height, width) uint8."""
+    def detect(self, image: np.ndarray, lens: Lens | None = None) -> Detection:
+        """Detect the target marker in ``image`` (height, width) uint8, taken through ``lens`` (None:
+        a pinhole camera, or a lens without distortion)."""
+        if lens is not None and lens.distortion.is_identity:
+            lens = None
         image = np.asarray(image)
         if image.ndim != 2 or image.dtype != np.uint8:
             raise ValueError(f"image must be mono8, shape (height, width) uint8; got {image.shape} {image.dtype}")
@@ -170,8 +185,10 @@ class MarkerDetector:
                                  f"of the image border")
             if self.config.refinement == "edges":
                 c = refine_edges(image, c, self.marker.cells, self.config.edge_halfwidth_px,
-                                 self.config.max_edge_shift_px)
-            return Detection(DetectionStatus.OK, c, ids_seen)
+                                 self.config.max_edge_shift_px, lens)
+            elif lens is not None:
+                c = lens.undistort(c)
+            return Detection(DetectionStatus.OK, c, ids_seen, image_corners=c if lens is None else lens.distort(c))
         if seen:
             return Detection(DetectionStatus.WRONG_ID, None, ids_seen,
                              f"expected marker id {self.marker.marker_id} ({self.marker.dictionary}), "
@@ -189,21 +206,33 @@ class MarkerDetector:
 
 
 def refine_edges(image: np.ndarray, corners: np.ndarray, cells: int, halfwidth_px: float = 5.0,
-                 max_shift_px: float = 1.5) -> np.ndarray:
+                 max_shift_px: float = 1.5, lens: Lens | None = None) -> np.ndarray:
     """Corners (4, 2) [px] of a dark square on a bright surround, from lines fitted to its edges.
 
     image (height, width) uint8; corners (4, 2) [px] an estimate within a fraction of a cell, in
-    order around the square; cells: cells along a side (sets how far from the edge a profile may
-    reach without meeting the marker's inner bits: half a cell). Returns ``corners`` unchanged when
-    a side has too few edge points or a corner would move by more than ``max_shift_px``.
+    order around the square, in the image's coordinates; cells: cells along a side (sets how far
+    from the edge a profile may reach without meeting the marker's inner bits: half a cell).
+    lens: the camera's K and distortion, when the image is distorted: the result is then in the
+    rectified image (the edges are sampled in the image along their bent course, their points
+    undistorted, the lines fitted there). Returns ``corners`` (undistorted, with a lens) when a
+    side has too few edge points or a corner would move by more than ``max_shift_px``.
     """
     start = np.asarray(corners, dtype=float)
+    outline = start
+    if lens is not None:
+        start = lens.undistort(start)
+        w = np.linspace(0.0, 1.0, OUTLINE_POINTS, endpoint=False)[:, None, None]
+        outline = lens.distort((start + w * (np.roll(start, -1, axis=0) - start)).reshape(-1, 2))
     # Only the marker's surroundings, as floats, in coordinates relative to their top-left pixel.
     reach = halfwidth_px + max_shift_px + 2.0
-    lo = np.maximum(np.floor(start.min(0) - reach).astype(int), 0)
-    hi = np.minimum(np.ceil(start.max(0) + reach).astype(int) + 1, (image.shape[1], image.shape[0]))
+    lo = np.maximum(np.floor(outline.min(0) - reach).astype(int), 0)
+    hi = np.minimum(np.ceil(outline.max(0) + reach).astype(int) + 1, (image.shape[1], image.shape[0]))
     img = image[lo[1]:hi[1], lo[0]:hi[0]].astype(np.float32)
     c = start - lo
+
+    def to_image(p):  # rectified -> image coordinates, both relative to lo
+        return lens.distort(p + lo) - lo
+
     for _ in range(EDGE_PASSES):
         centre = c.mean(0)
         points = []
@@ -222,7 +251,15 @@ def refine_edges(image: np.ndarray, corners: np.ndarray, cells: int, halfwidth_p
                 return start  # too small a marker for an edge fit
             t = np.linspace(gap, length - gap, count)
             s = np.arange(-h, h + 1e-9, EDGE_SAMPLE_STEP_PX)
-            xy = a + t[:, None, None] * d + s[None, :, None] * n
+            along = a + t[:, None] * d
+            if lens is None:
+                normal = n
+            else:  # the side as the lens images it, and its normal there
+                tangent = to_image(along + 0.5 * d) - to_image(along - 0.5 * d)
+                normal = np.stack([tangent[:, 1], -tangent[:, 0]], -1) / np.linalg.norm(tangent, axis=1)[:, None]
+                normal *= np.sign(normal @ n)[:, None]
+                along = to_image(along)
+            xy = along[:, None, :] + s[None, :, None] * (normal if lens is None else normal[:, None, :])
             profile = cv2.remap(img, xy[..., 0].astype(np.float32), xy[..., 1].astype(np.float32),
                                 cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             g = np.diff(profile.astype(float), axis=1)
@@ -231,7 +268,8 @@ def refine_edges(image: np.ndarray, corners: np.ndarray, cells: int, halfwidth_p
             if np.count_nonzero(ok) < 4:
                 return start
             edge = (g[ok] * (0.5 * (s[1:] + s[:-1]))).sum(1) / weight[ok]
-            points.append(a + t[ok, None] * d + edge[:, None] * n)
+            found = along[ok] + edge[:, None] * (normal if lens is None else normal[ok])
+            points.append(found if lens is None else lens.undistort(found + lo) - lo)
         lines = []
         for p in points:
             mean = p.mean(0)
@@ -251,22 +289,21 @@ def refine_edges(image: np.ndarray, corners: np.ndarray, cells: int, halfwidth_p
     return c
 
 
-def corner_depths(corners: np.ndarray, K: np.ndarray, D: np.ndarray | None, size_m: float) -> np.ndarray | None:
-    """Depth Z (4,) [m] of each corner of a square marker of side ``size_m`` seen at image
-    coordinates ``corners`` (4, 2) [px] (target order) by a camera with matrix K (3, 3) and
-    plumb_bob distortion D (or None / empty for none). None when the corners give no valid pose.
+def corner_depths(corners: np.ndarray, K: np.ndarray, size_m: float) -> np.ndarray | None:
+    """Depth Z (4,) [m] of each corner of a square marker of side ``size_m`` seen at rectified image
+    coordinates ``corners`` (4, 2) [px] (target order; ``MarkerDetector.detect``'s, undistorted) by
+    a camera with matrix K (3, 3). None when the corners give no valid pose.
 
     The plane-to-camera homography M ~ [r1 r2 t] from the square's corners (marker frame x right,
-    y down, corners 0..3 at (-h, -h), (h, -h), (h, h), (-h, h)) to the undistorted normalised image
-    points (cv2.findHomography, exact for four points), scaled so that its first two columns have
+    y down, corners 0..3 at (-h, -h), (h, -h), (h, h), (-h, h)) to the normalised image points
+    K^-1 (x, y, 1) (cv2.findHomography, exact for four points), scaled so that its first two columns have
     unit norm on average (Zhang's calibration, eq. 2); then z_i = (M (x_i, y_i, 1))_z. Closed form,
     with no degeneracy when the square is seen face-on (where SOLVEPNP_IPPE_SQUARE returns NaN).
     """
     h = size_m / 2.0
     square = np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
     pts = np.asarray(corners, dtype=float).reshape(4, 1, 2)
-    dist = None if D is None or len(D) == 0 or not np.any(np.asarray(D, dtype=float)) else np.asarray(D, dtype=float)
-    m = cv2.undistortPoints(pts, np.asarray(K, dtype=float), dist).reshape(4, 2)
+    m = cv2.undistortPoints(pts, np.asarray(K, dtype=float), None).reshape(4, 2)
     M, _ = cv2.findHomography(square, m, 0)
     if M is None or not np.all(np.isfinite(M)):
         return None

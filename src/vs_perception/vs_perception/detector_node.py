@@ -3,10 +3,14 @@
 Every image is converted once (``vs_graph.image_conversion``), searched for the target marker
 (``detect.MarkerDetector``) and, when all four corners are certain, published as the feature-point
 message the controllers take: header = the image's header (stamp and frame), the corners in the
-target's fixed order, in the pixel convention of parameter ``coordinates`` (default: relative to the
-principal point of camera_info, square pixels of focal length fx, as the simulator's features), and
-each corner's depth from the marker's pose (known size). Episode and iteration come from the image
-stamp and the simulator's EpisodeInfo (``vs_graph.episode_index``).
+target's fixed order, undistorted into the rectified image of camera_info's K (its distortion_model
+and D: plumb_bob, rational_polynomial, equidistant; ``vs_core.lens``), in the pixel convention of
+parameter ``coordinates`` (default: relative to the principal point of K, square pixels of focal
+length fx, as the simulator's features), and each corner's depth from the marker's pose (known
+size). Episode and iteration come from the image stamp and the simulator's EpisodeInfo
+(``vs_graph.episode_index``). A camera_info that cannot be used (another distortion model, a
+coefficient count that is not the model's, a bad K) is refused: BAD_CAMERA_INFO for every image,
+no features, until a usable one comes.
 
 Every image gets a vs_interfaces/DetectorStatus on ``~/status``. No marker, a wrong id, a marker cut
 by the image border (or lost there since the last detection) or seen twice publishes no features:
@@ -25,6 +29,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from vs_interfaces.msg import DetectorStatus, EpisodeInfo, FeaturePoints
 
+from vs_core.lens import Distortion, Lens
 from vs_core.marker import Marker
 from vs_graph import contract
 from vs_graph.convert import Intrinsics, fill_points, stamp_ns, to_stamp
@@ -62,6 +67,10 @@ class DetectorNode(Node):
                                                                    border_margin_px=cfg["border_margin_px"]))
         self._camera_info: CameraInfo | None = None
         self._intrinsics: Intrinsics | None = None
+        self._lens: Lens | None = None
+        """K and the distortion of the camera, None without distortion."""
+        self._camera_info_problem = ""
+        """Why the latest camera_info was refused, empty when it is in use."""
         self.index = EpisodeIndex()
         """Episode and iteration of the frames, from the latest EpisodeInfo."""
         self._last_corners: np.ndarray | None = None
@@ -80,17 +89,28 @@ class DetectorNode(Node):
     # --- inputs -----------------------------------------------------------------------------------
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
+        """Take the camera's intrinsics and lens distortion, or refuse the message (no features until a
+        usable one comes: never points published as undistorted that were not)."""
         try:
-            self._intrinsics = Intrinsics.from_msg(msg)
+            intrinsics = Intrinsics.from_msg(msg)
+            distortion = Distortion(msg.distortion_model, tuple(msg.d))
         except ValueError as exc:
-            self._log(f"camera_info ignored: {exc}")
+            problem = f"camera_info refused: {exc}"
+            if problem != self._camera_info_problem:
+                self.get_logger().error(problem)
+                self._publish_status(DetectorStatus.BAD_CAMERA_INFO, msg.header, self.index.episode, 0, message=problem)
+            self._camera_info_problem, self._camera_info, self._intrinsics, self._lens = problem, None, None, None
             return
-        changed = self._camera_info is None or list(self._camera_info.k) != list(msg.k) or \
-            (self._camera_info.width, self._camera_info.height) != (msg.width, msg.height)
-        self._camera_info = msg
+        previous = self._camera_info
+        changed = previous is None or list(previous.k) != list(msg.k) or \
+            (previous.width, previous.height) != (msg.width, msg.height) or \
+            (previous.distortion_model, list(previous.d)) != (msg.distortion_model, list(msg.d))
+        self._camera_info, self._intrinsics, self._camera_info_problem = msg, intrinsics, ""
+        self._lens = None if distortion.is_identity else Lens(np.reshape(np.asarray(msg.k, dtype=float), (3, 3)), distortion)
         if changed:
+            lens = "no distortion" if self._lens is None else f"{distortion.model} distortion, undistorted with K"
             self._publish_status(DetectorStatus.WAITING_FOR_IMAGES, None, self.index.episode, 0,
-                                 message=f"ready: camera_info {msg.width} x {msg.height} px received")
+                                 message=f"ready: camera_info {msg.width} x {msg.height} px received ({lens})")
 
     def _on_episode(self, msg: EpisodeInfo) -> None:
         self.index.start(msg.episode, stamp_ns(msg.header.stamp), msg.rate_hz, msg.lockstep, msg.seed)
@@ -105,6 +125,9 @@ class DetectorNode(Node):
                          "image stamped before the current episode's first measurement")
             return
         episode, iteration = index
+        if self._camera_info_problem:
+            self._reject(DetectorStatus.BAD_CAMERA_INFO, msg, episode, iteration, start, self._camera_info_problem)
+            return
         if self._intrinsics is None:
             self._publish_status(DetectorStatus.WAITING_FOR_CAMERA_INFO, msg.header, episode, iteration,
                                  start=start, message="no camera_info yet: image dropped")
@@ -119,19 +142,18 @@ class DetectorNode(Node):
             self._reject(DetectorStatus.BAD_IMAGE, msg, episode, iteration, start,
                          f"image is {msg.width} x {msg.height} px, camera_info says {info.width} x {info.height}")
             return
-        detection = self.detector.detect(grey)
+        detection = self.detector.detect(grey, self._lens)
         if not detection.ok:
             code, text = _CODES[detection.status], detection.message
             if detection.status == DetectionStatus.NO_MARKER and self._lost_at_border(grey.shape):
                 code, text = DetectorStatus.PARTIAL_VIEW, "marker lost at the image border since the last detection"
             self._reject(code, msg, episode, iteration, start, text, detection.ids)
             return
-        self._last_corners = detection.corners
+        self._last_corners = detection.image_corners
         message = ""
         depth = None
         if self.cfg["estimate_depth"]:
-            depth = corner_depths(detection.corners, np.reshape(info.k, (3, 3)), np.asarray(info.d, dtype=float),
-                                  self.cfg["marker_size_m"])
+            depth = corner_depths(detection.corners, np.reshape(info.k, (3, 3)), self.cfg["marker_size_m"])
             if depth is None:
                 message = "no marker pose: depth left empty"
         if self.cfg["coordinates"] == "principal_point":

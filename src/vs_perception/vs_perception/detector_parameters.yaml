@@ -43,9 +43,10 @@ coordinates:
   type: string
   default: principal_point
   description: >-
-    Pixel convention of the published features: principal_point (u = x - cx, v = (y - cy) fx / fy,
-    the simulator's and vs_core's, to be read with a CameraInfo of cx = cy = 0, fy = fx) or image
-    (the camera's raw pixel coordinates x, y, to be read with this camera's camera_info).
+    Pixel convention of the published features, both in the rectified image of camera_info's K (lens
+    distortion removed): principal_point (u = x - cx, v = (y - cy) fx / fy, the simulator's and
+    vs_core's, to be read with a CameraInfo of cx = cy = 0, fy = fx) or image (the rectified pixel
+    coordinates x, y, to be read with this camera's camera_info, whose K they follow).
   validation: {one_of: [principal_point, image]}
 input_qos:
   type: string

@@ -3,10 +3,12 @@
 For every camera pose (geometry_msgs/PoseStamped in the goal frame, from the simulator) the node
 renders what a real camera at that pose would see of the printed target marker (``render``) and
 publishes it on ``image`` with the pose's stamp and the camera's frame, as a camera driver would;
-its intrinsics go once, latched, on ``camera_info``. With the detector node this closes the loop on
-pixels: sim -> camera_pose -> camera_node -> image -> detector_node -> features -> controller ->
-cmd_twist -> sim. Pixel noise is reproducible: a pure function of the episode's seed (EpisodeInfo)
-and the frame's iteration.
+its intrinsics and lens distortion (parameters ``distortion_model``, ``distortion_coefficients``:
+the image is rendered through that lens) go on ``camera_info``, once and latched, or with every
+image on sensor-data QoS as many drivers publish it (``camera_info_qos``). With the detector node
+this closes the loop on pixels: sim -> camera_pose -> camera_node -> image -> detector_node ->
+features -> controller -> cmd_twist -> sim. Pixel noise is reproducible: a pure function of the
+episode's seed (EpisodeInfo) and the frame's iteration.
 
 Executable: camera_node.
 """
@@ -19,6 +21,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from vs_interfaces.msg import EpisodeInfo
 
+from vs_core.lens import MODELS, Distortion
 from vs_core.marker import Marker
 from vs_core.scene import Scene
 from vs_graph import contract
@@ -32,15 +35,32 @@ from vs_sim.render import Appearance, MarkerRenderer, Sensor
 SPECS = load_spec("vs_sim", "camera_parameters.yaml")
 NODE_NAME = "camera_node"
 IMAGE = "image"
+CAMERA_INFO_QOS = {"latched": contract.LATCHED, "sensor_data": contract.SENSOR}
 
 
 def sensor_from(cfg: dict) -> Sensor:
-    """The Sensor of camera_node parameters (principal point: the image centre unless given)."""
+    """The Sensor of camera_node parameters (principal point: the image centre unless given; lens
+    distortion of the given model and coefficients, none when they are empty or zero)."""
     if cfg["principal_point"]:
         cx, cy = cfg["principal_point"]
     else:
         cx, cy = (cfg["width"] - 1) / 2.0, (cfg["height"] - 1) / 2.0
-    return Sensor(cfg["width"], cfg["height"], cfg["focal_px"], cfg["focal_px"], float(cx), float(cy))
+    model, coefficients = cfg["distortion_model"], tuple(cfg["distortion_coefficients"])
+    if coefficients and len(coefficients) != MODELS[model]:
+        raise ParameterError(f"parameter 'distortion_coefficients' = {list(coefficients)!r} is invalid: distortion "
+                             f"model {model} takes {MODELS[model]} coefficients (or none)")
+    return Sensor(cfg["width"], cfg["height"], cfg["focal_px"], cfg["focal_px"], float(cx), float(cy),
+                  Distortion(model, coefficients))
+
+
+def camera_info_of(sensor: Sensor, frame_id: str) -> CameraInfo:
+    """The CameraInfo of ``sensor``: K, P = K (the rectified image of K), the distortion model and D
+    (zeros of the model's length without distortion)."""
+    msg = Intrinsics(sensor.fx, sensor.fy, sensor.cx, sensor.cy).to_msg(frame_id, sensor.width, sensor.height)
+    d = sensor.distortion
+    msg.distortion_model = d.model
+    msg.d = list(d.coefficients) if d.coefficients else [0.0] * MODELS[d.model]
+    return msg
 
 
 def renderer_from(cfg: dict) -> MarkerRenderer:
@@ -55,7 +75,12 @@ def renderer_from(cfg: dict) -> MarkerRenderer:
     appearance = Appearance(cfg["black_level"], cfg["white_level"], cfg["background_level"], cfg["blur_sigma_px"],
                             cfg["noise_sigma"], cfg["supersampling"])
     scene = Scene(target_size_m=cfg["target_size_m"], goal_depth_m=cfg["goal_depth_m"])
-    return MarkerRenderer(sensor_from(cfg), marker, scene, appearance)
+    try:
+        return MarkerRenderer(sensor_from(cfg), marker, scene, appearance)
+    except ValueError as exc:
+        if isinstance(exc, ParameterError):
+            raise
+        raise ParameterError(f"parameter 'distortion_coefficients': {exc}") from None
 
 
 class CameraNode(Node):
@@ -72,9 +97,11 @@ class CameraNode(Node):
         """Images published."""
 
         self._image_pub = self.create_publisher(Image, IMAGE, contract.STREAM)
-        info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.LATCHED)
-        self.camera_info = Intrinsics(s.fx, s.fy, s.cx, s.cy).to_msg(cfg["frame_id"], s.width, s.height)
-        info_pub.publish(self.camera_info)
+        self._info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, CAMERA_INFO_QOS[cfg["camera_info_qos"]])
+        self._info_with_images = cfg["camera_info_qos"] == "sensor_data"
+        self.camera_info = camera_info_of(s, cfg["frame_id"])
+        if not self._info_with_images:
+            self._info_pub.publish(self.camera_info)
         self.create_subscription(PoseStamped, contract.CAMERA_POSE, self._on_pose, contract.STREAM)
         self.create_subscription(EpisodeInfo, contract.EPISODE, self._on_episode, contract.LATCHED)
 
@@ -98,6 +125,9 @@ class CameraNode(Node):
             out = array_to_image(grey, "mono8")
         out.header.stamp = msg.header.stamp
         out.header.frame_id = self.cfg["frame_id"]
+        if self._info_with_images:  # stamped as its image, before it
+            self.camera_info.header = out.header
+            self._info_pub.publish(self.camera_info)
         self._image_pub.publish(out)
         self.frames += 1
 

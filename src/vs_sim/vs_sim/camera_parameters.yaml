@@ -29,6 +29,29 @@ principal_point:
     Principal point (cx, cy) in image coordinates (pixel centres at integers). Empty: the image
     centre ((width - 1) / 2, (height - 1) / 2).
   validation: {size: [0, 2]}
+distortion_model:
+  type: string
+  default: plumb_bob
+  description: >-
+    Lens distortion model, as sensor_msgs/CameraInfo names it: plumb_bob (k1, k2, p1, p2, k3),
+    rational_polynomial (k1, k2, p1, p2, k3, k4, k5, k6) or equidistant (OpenCV's fisheye k1..k4).
+    The image is rendered through that lens; camera_info carries the model and D.
+  validation: {one_of: [plumb_bob, rational_polynomial, equidistant]}
+distortion_coefficients:
+  type: double_array
+  default: []
+  description: >-
+    D of the distortion model, in OpenCV's order (5, 8 or 4 values). Empty or zero: no distortion
+    (camera_info then has D = zeros). Refused when the lens model folds over the sensor.
+  validation: {size: [0, 4, 5, 8]}
+camera_info_qos:
+  type: string
+  default: latched
+  description: >-
+    How camera_info is published: latched (once, reliable, transient local, depth 1: the node-graph
+    contract) or sensor_data (best effort, volatile, with every image and its stamp, as many camera
+    drivers do).
+  validation: {one_of: [latched, sensor_data]}
 frame_id:
   type: string
   default: camera_optical_frame

@@ -7,8 +7,10 @@ target square of ``Scene`` is the marker's outer black border (``vs_core.marker`
 
 Image coordinates (x, y) [px] follow OpenCV and sensor_msgs/CameraInfo: the centre of pixel (col, row)
 is at x = col, y = row, and pixel (col, row) covers [col - 0.5, col + 0.5] x [row - 0.5, row + 0.5].
-A camera point X_c projects to x = fx X/Z + cx, y = fy Y/Z + cy; the core's features are
-``vs_core.camera.image_to_core`` of those (``Sensor.to_core``).
+A camera point X_c projects to x = fx X/Z + cx, y = fy Y/Z + cy (the pinhole, or rectified, image
+of K); the core's features are ``vs_core.camera.image_to_core`` of those (``Sensor.to_core``). A
+sensor with lens distortion (``vs_core.lens.Distortion``, CameraInfo's model and D) images that
+point at ``distortion.distort`` of it: the raw image, which is what ``render`` draws.
 
 Rendering: the sheet (marker and white quiet zone) is a plane textured with one texel per cell.
 Each pixel's grey level is the mean of n x n point samples of that texture (n = ``supersampling``;
@@ -21,6 +23,13 @@ t2 are square to the pixel grid. One cv2.warpPerspective per sample position ove
 bounding box. Then an optional Gaussian blur (optics) and Gaussian pixel noise (sensor),
 reproducible from (seed, iteration); then rounding to 8 bits. Parts of the sheet outside the sensor
 or behind the camera are not seen; seen from behind, the sheet is blank paper.
+
+With lens distortion each sample of the raw image is traced back through the lens: its rectified
+position is ``distortion.undistort`` of it (cv2.undistortPoints), the texel the nearest one there
+through the inverse homography. cv2.undistortPoints runs once per pixel centre (cached as frames
+need them); a sample's offset from its pixel centre is carried by the second-order Taylor expansion
+of that map (central differences over the neighbouring centres), within 1e-5 px of the exact
+position for the lenses of a calibrated camera.
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ import numpy as np
 
 from vs_core.camera import FOCAL_PX, core_to_image, image_to_core
 from vs_core.geometry import invert_pose
+from vs_core.lens import Distortion, Lens
 from vs_core.marker import Marker
 from vs_core.scene import Scene
 
@@ -40,10 +50,21 @@ IMAGE_NOISE_STREAM = 0x1A6E
 """Third word of the image-noise seed sequence (seed, iteration, IMAGE_NOISE_STREAM): keeps the pixel
 noise stream apart from the feature-noise stream of vs_core.noise drawn from the same episode seed."""
 
+LENS_GRID_PX = 8
+"""Spacing [px] of the grid of raw pixels on which a distorted sensor's lens model is checked for
+invertibility and which bounds the part of the image a frame's sheet can reach."""
+LENS_CELL_SLACK_PX = 0.5
+"""How far [px] the rectified image of a grid cell may bulge beyond the box of its corners' (its
+curvature over 8 px is hundredths of a pixel for a calibrated lens)."""
+MAX_LENS_ROUND_TRIP_PX = 1e-6
+"""A lens model whose undistort -> distort round trip misses by more than this anywhere on the
+sensor is refused: it folds there (coefficients beyond their calibrated range)."""
+
 
 @dataclass(frozen=True)
 class Sensor:
-    """A finite pinhole sensor without distortion: size [px] and intrinsics [px] (CameraInfo's K)."""
+    """A finite sensor: size [px], intrinsics [px] (CameraInfo's K) and lens distortion (its
+    distortion_model and D; none by default)."""
 
     width: int = 1024
     height: int = 1024
@@ -51,6 +72,7 @@ class Sensor:
     fy: float = FOCAL_PX
     cx: float = 511.5
     cy: float = 511.5
+    distortion: Distortion = Distortion()
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
@@ -75,12 +97,26 @@ class Sensor:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     def project(self, X_c: np.ndarray) -> np.ndarray:
-        """Camera-frame points (..., N, 3) [m] -> image coordinates (..., N, 2) [px] (z must be > 0)."""
+        """Camera-frame points (..., N, 3) [m] -> pinhole image coordinates of K (..., N, 2) [px] (the
+        rectified image; z must be > 0)."""
         X_c = np.asarray(X_c, dtype=float)
         if X_c.ndim < 2 or X_c.shape[-1] != 3:
             raise ValueError(f"X_c must have shape (..., N, 3), got {X_c.shape}")
         z = X_c[..., 2]
         return np.stack([self.fx * X_c[..., 0] / z + self.cx, self.fy * X_c[..., 1] / z + self.cy], -1)
+
+    @property
+    def lens(self) -> Lens:
+        """K and the distortion: raw <-> rectified image coordinates."""
+        return Lens(self.K, self.distortion)
+
+    def distort(self, xy: np.ndarray) -> np.ndarray:
+        """Rectified image coordinates (..., 2) [px] -> the raw image's (..., 2) [px] (a copy without distortion)."""
+        return self.distortion.distort(xy, self.K)
+
+    def undistort(self, xy: np.ndarray) -> np.ndarray:
+        """Raw image coordinates (..., 2) [px] -> the rectified image's (..., 2) [px]."""
+        return self.distortion.undistort(xy, self.K)
 
     def to_core(self, xy: np.ndarray) -> np.ndarray:
         """Image coordinates (..., N, 2) [px] -> core features (..., N, 2) (``vs_core.camera.image_to_core``)."""
@@ -171,15 +207,21 @@ class MarkerRenderer:
         m = marker.sheet_cells - 0.5
         self._sheet_corners = np.array([[-0.5, -0.5, 1.0], [m, -0.5, 1.0], [m, m, 1.0], [-0.5, m, 1.0]])
         self._offsets = sample_offsets(appearance.supersampling)
+        self._lens = None if sensor.distortion.is_identity else _LensMap(sensor)
 
-    def corners(self, T_wc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The exact image coordinates (4, 2) [px] of the marker's corners (the target points) and
-        their depths (4,) [m] in the camera at T_wc (coordinates are meaningless where depth <= 0)."""
+    def corners(self, T_wc: np.ndarray, rectified: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The exact image coordinates (4, 2) [px] of the marker's corners (the target points) in the
+        raw image (``rectified``: in the pinhole image of K, where a detector's undistorted corners
+        are; the same without distortion) and their depths (4,) [m] in the camera at T_wc
+        (coordinates are meaningless where depth <= 0)."""
         T_cw = invert_pose(np.asarray(T_wc, dtype=float))
         X_c = self.scene.target_points @ T_cw[:3, :3].T + T_cw[:3, 3]
         z = X_c[:, 2]
         safe = np.where(z > 0, z, 1.0)
-        return self.sensor.project(np.concatenate([X_c[:, :2], safe[:, None]], -1)), z
+        xy = self.sensor.project(np.concatenate([X_c[:, :2], safe[:, None]], -1))
+        if not rectified and not self.sensor.distortion.is_identity:
+            xy = self.sensor.distort(xy)
+        return xy, z
 
     def homography(self, T_wc: np.ndarray) -> np.ndarray:
         """H (3, 3) from texture coordinates (s, t, 1) to image (x, y, 1) up to scale, not normalised:
@@ -201,7 +243,8 @@ class MarkerRenderer:
             raise ValueError(f"T_wc must be a finite (4, 4) pose, got shape {T_wc.shape}")
         H = self.homography(T_wc)
         depth = self._sheet_corners @ H[2]
-        drawn = self._draw(H, depth, T_wc) if np.any(depth > 0) else None
+        draw = self._draw if self._lens is None else self._draw_through_lens
+        drawn = draw(H, depth, T_wc) if np.any(depth > 0) else None
         if a.noise_sigma == 0:
             image = np.full((s.height, s.width), int(np.rint(a.background)), dtype=np.uint8)
             if drawn is not None:
@@ -255,3 +298,124 @@ class MarkerRenderer:
         if a.blur_sigma_px > 0:
             roi = cv2.GaussianBlur(roi, (0, 0), a.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
         return (y0, x0), roi
+
+    def _draw_through_lens(self, H: np.ndarray, depth: np.ndarray, T_wc: np.ndarray):
+        """``_draw`` for a sensor with lens distortion: every sample of the raw image traced back to
+        its rectified position (``_LensMap``), then to the sheet by the inverse homography."""
+        s, a = self.sensor, self.appearance
+        blur_margin = int(math.ceil(4.0 * a.blur_sigma_px)) + 1 if a.blur_sigma_px > 0 else 0
+        if np.all(depth > 0):
+            xy = (self._sheet_corners @ H.T)[:, :2] / depth[:, None]
+            box = self._lens.reach(xy.min(0), xy.max(0))
+            if box is None:
+                return None
+            x0, y0, x1, y1 = box
+            x0, y0 = max(x0 - 1 - blur_margin, 0), max(y0 - 1 - blur_margin, 0)
+            x1, y1 = min(x1 + 2 + blur_margin, s.width), min(y1 + 2 + blur_margin, s.height)
+        else:
+            x0, y0, x1, y1 = 0, 0, s.width, s.height
+        if x1 <= x0 or y1 <= y0:
+            return None
+        front = float(np.dot(T_wc[:3, 3] - self._A_w[:, 2], self._normal)) < 0.0
+        texture = self._front if front else self._back
+        cells = texture.shape[0]
+        H_inv = np.linalg.inv(H)
+        roi = np.zeros((y1 - y0, x1 - x0), np.float32)
+        lens = self._lens.expansion(x0, y0, x1, y1)
+        padded = np.pad(texture, 1, constant_values=a.background)  # texel (-1, -1) .. (cells, cells)
+        for dx, dy in self._offsets:
+            x, y = lens.at(dx, dy)
+            w = H_inv[2, 0] * x + H_inv[2, 1] * y + H_inv[2, 2]  # 1 / depth of the sheet point seen there
+            seen = w > 0
+            w = np.where(seen, w, 1.0)
+            index = []
+            for i in (1, 0):  # texel row t, column s
+                st = np.rint((H_inv[i, 0] * x + H_inv[i, 1] * y + H_inv[i, 2]) / w)
+                np.clip(st, -1, cells, out=st)
+                st[~seen] = -1
+                index.append(st.astype(np.intp) + 1)
+            roi += padded[index[0], index[1]]
+        roi *= np.float32(1.0 / len(self._offsets))
+        if a.blur_sigma_px > 0:
+            roi = cv2.GaussianBlur(roi, (0, 0), a.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+        return (y0, x0), roi
+
+
+class _LensMap:
+    """The rectified position of every raw pixel centre of ``sensor`` (cv2.undistortPoints, computed
+    for the pixels a frame needs and kept), and of any point near one by its second-order Taylor
+    expansion. ValueError when the lens model is not invertible over the sensor."""
+
+    def __init__(self, sensor: Sensor):
+        self.sensor = sensor
+        error = sensor.distortion.round_trip_error_px(sensor.K, sensor.width, sensor.height, LENS_GRID_PX)
+        if not error <= MAX_LENS_ROUND_TRIP_PX:
+            raise ValueError(f"lens distortion {sensor.distortion.model} {list(sensor.distortion.coefficients)} is not "
+                             f"invertible over the {sensor.width} x {sensor.height} px sensor (undistort -> distort "
+                             f"misses by {error:.3g} px): coefficients beyond a calibrated lens's range")
+        # Coarse grid of raw points over the sensor and their rectified positions: bounds which raw
+        # pixels can see a rectified region (``reach``).
+        xs = np.r_[np.arange(-0.5, sensor.width - 0.5, LENS_GRID_PX), sensor.width - 0.5]
+        ys = np.r_[np.arange(-0.5, sensor.height - 0.5, LENS_GRID_PX), sensor.height - 0.5]
+        self._grid_x, self._grid_y = xs, ys
+        g = sensor.undistort(np.stack(np.meshgrid(xs, ys), -1))
+        corners = np.stack([g[:-1, :-1], g[:-1, 1:], g[1:, :-1], g[1:, 1:]])
+        self._cell_lo = corners.min(0) - LENS_CELL_SLACK_PX
+        self._cell_hi = corners.max(0) + LENS_CELL_SLACK_PX
+        # Rectified x and y of the pixel centres, with a border of one pixel: index [:, row + 1, col + 1].
+        self._map = np.zeros((2, sensor.height + 2, sensor.width + 2))
+        self._known = np.zeros((sensor.height + 2, sensor.width + 2), bool)
+
+    def reach(self, lo: np.ndarray, hi: np.ndarray) -> tuple[int, int, int, int] | None:
+        """(x0, y0, x1, y1): raw pixel columns x0..x1-1 and rows y0..y1-1 that hold every raw point
+        whose rectified position lies in the box [lo, hi] (2,) [px]; None when no such point is on
+        the sensor. From the cells of the coarse grid whose rectified corners' box, widened by
+        LENS_CELL_SLACK_PX, meets [lo, hi]."""
+        cells = np.all((self._cell_lo <= hi) & (self._cell_hi >= lo), axis=-1)
+        rows, cols = np.nonzero(cells)
+        if rows.size == 0:
+            return None
+        s = self.sensor
+        x0, x1 = self._grid_x[cols.min()], self._grid_x[cols.max() + 1]
+        y0, y1 = self._grid_y[rows.min()], self._grid_y[rows.max() + 1]
+        return (max(int(math.floor(x0 + 0.5)), 0), max(int(math.floor(y0 + 0.5)), 0),
+                min(int(math.ceil(x1 + 0.5)), s.width), min(int(math.ceil(y1 + 0.5)), s.height))
+
+    def _centres(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        """Rectified x and y (2, rows, cols) of the pixel centres of columns x0 - 1..x1 and rows
+        y0 - 1..y1 (one pixel around the block)."""
+        block = np.s_[y0:y1 + 2, x0:x1 + 2]
+        missing = ~self._known[block]
+        if missing.any():
+            rows, cols = np.nonzero(missing)
+            xy = self.sensor.undistort(np.stack([cols + x0 - 1.0, rows + y0 - 1.0], -1))
+            self._map[0][block][missing], self._map[1][block][missing] = xy[:, 0], xy[:, 1]
+            self._known[block] = True
+        return self._map[:, y0:y1 + 2, x0:x1 + 2]
+
+    def expansion(self, x0: int, y0: int, x1: int, y1: int) -> "_Expansion":
+        """The Taylor expansion of the rectified position about each pixel centre of the block of
+        columns x0..x1-1 and rows y0..y1-1."""
+        m = self._centres(x0, y0, x1, y1)
+        c = m[:, 1:-1, 1:-1]
+        return _Expansion(c, 0.5 * (m[:, 1:-1, 2:] - m[:, 1:-1, :-2]), 0.5 * (m[:, 2:, 1:-1] - m[:, :-2, 1:-1]),
+                          0.5 * (m[:, 1:-1, 2:] - 2.0 * c + m[:, 1:-1, :-2]),
+                          0.5 * (m[:, 2:, 1:-1] - 2.0 * c + m[:, :-2, 1:-1]),
+                          0.25 * (m[:, 2:, 2:] - m[:, 2:, :-2] - m[:, :-2, 2:] + m[:, :-2, :-2]))
+
+
+@dataclass(frozen=True)
+class _Expansion:
+    """Second-order Taylor terms (2, rows, cols) of the rectified x and y about pixel centres."""
+
+    c: np.ndarray
+    d_x: np.ndarray
+    d_y: np.ndarray
+    half_d_xx: np.ndarray
+    half_d_yy: np.ndarray
+    d_xy: np.ndarray
+
+    def at(self, dx: float, dy: float) -> np.ndarray:
+        """Rectified x and y (2, rows, cols) [px] of the raw points (col + dx, row + dy) (|dx|, |dy| < 1)."""
+        return self.c + dx * self.d_x + dy * self.d_y + (dx * dx) * self.half_d_xx + (dy * dy) * self.half_d_yy \
+            + (dx * dy) * self.d_xy
