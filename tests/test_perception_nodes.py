@@ -347,13 +347,14 @@ def test_detector_removes_the_lens_distortion_camera_info_carries(ros, model):
 
 
 def test_a_camera_info_the_detector_cannot_use_is_refused(ros):
-    """An unknown distortion model or a wrong coefficient count: a BAD_CAMERA_INFO status naming it,
-    then for every image no features (never points published as if undistorted) until a usable
-    camera_info comes."""
+    """An unknown distortion model, a wrong coefficient count or a lens model that folds over the
+    image: a BAD_CAMERA_INFO status naming it, then for every image no features (never points
+    published as if undistorted) until a usable camera_info comes."""
     detector, probe = _ready(ros)
     image = RENDERER.render(tasks.start_pose("t1", np.array(30.0)))
     for k, (model, d, text) in enumerate([("fov", [0.9], "distortion model 'fov' is not supported"),
-                                          ("plumb_bob", [0.1, 0.0, 0.0, 0.0], "plumb_bob takes 5 coefficients (D), got 4")]):
+                                          ("plumb_bob", [0.1, 0.0, 0.0, 0.0], "plumb_bob takes 5 coefficients (D), got 4"),
+                                          ("plumb_bob", [-0.5, 0.0, 0.0, 0.0, 0.0], "is not invertible over the 1024 x 1024 px image")]):
         probe.send_camera_info(model=model, d=d)
         spin_until(probe.executor, lambda: probe.codes(DetectorStatus.BAD_CAMERA_INFO) and text in probe.codes(
             DetectorStatus.BAD_CAMERA_INFO)[-1].message)

@@ -43,6 +43,10 @@ SPECS = load_spec("vs_perception", "detector_parameters.yaml")
 NODE_NAME = "detector_node"
 IMAGE = "image"
 CAMERA_INFO_QOS = {"latched": contract.LATCHED, "sensor_data": contract.SENSOR}
+LENS_CHECK_STEP_PX = 16.0
+MAX_LENS_ROUND_TRIP_PX = 1e-6
+"""A camera_info whose lens model does not invert over its image to within this [px] (checked on a
+grid every LENS_CHECK_STEP_PX) is refused: the model folds there."""
 
 _CODES = {
     DetectionStatus.OK: DetectorStatus.OK,
@@ -71,6 +75,7 @@ class DetectorNode(Node):
         """K and the distortion of the camera, None without distortion."""
         self._camera_info_problem = ""
         """Why the latest camera_info was refused, empty when it is in use."""
+        self._camera_info_key: tuple | None = None
         self.index = EpisodeIndex()
         """Episode and iteration of the frames, from the latest EpisodeInfo."""
         self._last_corners: np.ndarray | None = None
@@ -90,27 +95,35 @@ class DetectorNode(Node):
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         """Take the camera's intrinsics and lens distortion, or refuse the message (no features until a
-        usable one comes: never points published as undistorted that were not)."""
+        usable one comes: never points published as undistorted that were not). A camera_info equal
+        to the last one (a driver publishes it with every image) changes nothing."""
+        key = (tuple(msg.k), msg.width, msg.height, msg.distortion_model, tuple(msg.d))
+        if key == self._camera_info_key:
+            if not self._camera_info_problem:
+                self._camera_info = msg
+            return
+        self._camera_info_key = key
         try:
             intrinsics = Intrinsics.from_msg(msg)
             distortion = Distortion(msg.distortion_model, tuple(msg.d))
+            K = np.reshape(np.asarray(msg.k, dtype=float), (3, 3))
+            if not distortion.is_identity and msg.width and msg.height:
+                error = distortion.round_trip_error_px(K, msg.width, msg.height, LENS_CHECK_STEP_PX)
+                if not error <= MAX_LENS_ROUND_TRIP_PX:
+                    raise ValueError(f"distortion {distortion.model} {list(distortion.coefficients)} is not invertible "
+                                     f"over the {msg.width} x {msg.height} px image (undistort -> distort misses by "
+                                     f"{error:.3g} px)")
         except ValueError as exc:
             problem = f"camera_info refused: {exc}"
-            if problem != self._camera_info_problem:
-                self.get_logger().error(problem)
-                self._publish_status(DetectorStatus.BAD_CAMERA_INFO, msg.header, self.index.episode, 0, message=problem)
+            self.get_logger().error(problem)
+            self._publish_status(DetectorStatus.BAD_CAMERA_INFO, msg.header, self.index.episode, 0, message=problem)
             self._camera_info_problem, self._camera_info, self._intrinsics, self._lens = problem, None, None, None
             return
-        previous = self._camera_info
-        changed = previous is None or list(previous.k) != list(msg.k) or \
-            (previous.width, previous.height) != (msg.width, msg.height) or \
-            (previous.distortion_model, list(previous.d)) != (msg.distortion_model, list(msg.d))
         self._camera_info, self._intrinsics, self._camera_info_problem = msg, intrinsics, ""
-        self._lens = None if distortion.is_identity else Lens(np.reshape(np.asarray(msg.k, dtype=float), (3, 3)), distortion)
-        if changed:
-            lens = "no distortion" if self._lens is None else f"{distortion.model} distortion, undistorted with K"
-            self._publish_status(DetectorStatus.WAITING_FOR_IMAGES, None, self.index.episode, 0,
-                                 message=f"ready: camera_info {msg.width} x {msg.height} px received ({lens})")
+        self._lens = None if distortion.is_identity else Lens(K, distortion)
+        lens = "no distortion" if self._lens is None else f"{distortion.model} distortion, undistorted with K"
+        self._publish_status(DetectorStatus.WAITING_FOR_IMAGES, None, self.index.episode, 0,
+                             message=f"ready: camera_info {msg.width} x {msg.height} px received ({lens})")
 
     def _on_episode(self, msg: EpisodeInfo) -> None:
         self.index.start(msg.episode, stamp_ns(msg.header.stamp), msg.rate_hz, msg.lockstep, msg.seed)
