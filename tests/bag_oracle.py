@@ -1,9 +1,10 @@
 """Test oracle: an episode's halt and metrics recomputed from its bag read with rosbags (independent of
 vs-bag's own reader), fed to the metrics node's code (vs_metrics.episode.EpisodeMetrics).
 
-The measurements recorded in a bag (features, features_true, camera_pose, the controller's status)
-are fed to ``EpisodeMetrics`` in order, as the metrics node fed them live; the recomputed row must
-equal the bag's own EpisodeResult.
+The measurements recorded in a bag (features_true, and by its stamp the measured features, the
+camera_pose and the controller's status) are fed to ``EpisodeMetrics`` in order, as the metrics node
+fed them live (a measurement without measured features with them NaN); the recomputed row must equal
+the bag's own EpisodeResult.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2 import Reader
 
-from vs_core.halt import Halt, HaltCriteria
+from vs_core.halt import EXTERNAL_HALTS, Halt, HaltCriteria
 from vs_graph.convert import Intrinsics, halt_criteria, pose_matrix, stamp_ns
 from vs_graph.typestore import project_typestore
 
@@ -22,7 +23,9 @@ from vs_metrics.episode import EpisodeMetrics
 
 RESULT_FIELDS = ("episode", "method", "task", "value", "noise_px", "depth_mode", "trial", "seed", "iterations",
                  "final_error_px", "final_error_true_px", "max_feature_excursion_px", "max_camera_excursion_m",
-                 "max_camera_rotation_deg", "halt_reason")
+                 "max_camera_rotation_deg", "halt_reason", "missed_measurements", "stale_answers")
+"""The EpisodeResult fields a bag lets one recompute (unmatched_features counts messages the bag does not
+hold: the metrics node records only the measured features it paired)."""
 
 
 def read_bag(path: Path | str) -> dict[str, list[tuple[int, object]]]:
@@ -40,6 +43,12 @@ def _one(messages: dict, suffix: str):
     if len(topics) != 1:
         raise ValueError(f"expected one '{suffix}' topic in the bag, found {topics}")
     return messages[topics[0]]
+
+
+def _any(messages: dict, suffix: str) -> list:
+    """The messages of the '<suffix>' topic, none when the bag has no such topic."""
+    topics = [t for t in messages if t.rsplit("/", 1)[-1] == suffix]
+    return _one(messages, suffix) if topics else []
 
 
 def _status_topic(messages: dict) -> str | None:
@@ -61,25 +70,32 @@ def recompute(messages: dict, criteria: HaltCriteria | None = None) -> dict:
     camera = Intrinsics.from_msg(_one(messages, "camera_info")[0][1])
     if criteria is None:
         criteria = halt_criteria(info)
-    metrics = EpisodeMetrics(criteria, camera.to_core(goal.u, goal.v))
-    meas = {m.iteration: m for _, m in _one(messages, "features")}
+    metrics = EpisodeMetrics(criteria, camera.to_core(goal.u, goal.v), info.lockstep)
+    meas = {stamp_ns(m.header.stamp): m for _, m in _any(messages, "features")}
     true = {m.iteration: m for _, m in _one(messages, "features_true")}
     poses = {stamp_ns(m.header.stamp): m for _, m in _one(messages, "camera_pose")}
     status_topic = _status_topic(messages)
     statuses = {stamp_ns(m.header.stamp): m for _, m in messages.get(status_topic, [])} if status_topic else {}
     halt = Halt.RUNNING
+    missed = 0
     for k in sorted(true):
         stamp = stamp_ns(true[k].header.stamp)
-        halt = metrics.observe(camera.to_core(meas[k].u, meas[k].v), camera.to_core(true[k].u, true[k].v),
-                               np.asarray(true[k].depth, dtype=float), pose_matrix(poses[stamp]))
+        f_true = camera.to_core(true[k].u, true[k].v)
+        if stamp in meas:
+            f_measured = camera.to_core(meas[stamp].u, meas[stamp].v)
+        else:
+            f_measured, missed = np.full_like(f_true, np.nan), missed + 1
+        halt = metrics.observe(f_measured, f_true, np.asarray(true[k].depth, dtype=float), pose_matrix(poses[stamp]))
         if halt != Halt.RUNNING:
             break
         status = statuses.get(stamp)
         if status is not None and metrics.control(int(status.code), int(status.law_status)) != Halt.RUNNING:
             halt = metrics.halt
             break
-    if halt == Halt.RUNNING and recorded_result(messages)["halt_reason"] == Halt.NODE_DIED.label:
-        metrics.end(Halt.NODE_DIED)
+    external = [h for h in EXTERNAL_HALTS if recorded_result(messages)["halt_reason"] == h.label]
+    if halt == Halt.RUNNING and external:
+        metrics.end(external[0])
     row = metrics.row()
     return {"episode": info.episode, "method": info.method, "task": info.task, "value": info.value,
-            "noise_px": info.noise_px, "depth_mode": info.depth_mode, "trial": info.trial, "seed": info.base_seed, **row}
+            "noise_px": info.noise_px, "depth_mode": info.depth_mode, "trial": info.trial, "seed": info.base_seed, **row,
+            "missed_measurements": missed, "stale_answers": metrics.stale_answers}

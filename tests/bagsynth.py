@@ -179,6 +179,7 @@ class SynthWriter:
         end = t0 + K * self.dt_ns + 3000
         fields = {m: (int(row[m]) if m == "iterations" else float(row[m])) for m in METRICS}
         fields["halt_reason"] = row["halt_reason"]
+        fields.update(missed_measurements=0, unmatched_features=0, stale_answers=0)
         fields.update(overrides)
         res = T[TYPES["episode_result"]](
             header=self._header(t0 + K * self.dt_ns), episode=e, method=ep.method, task=ep.task, value=ep.value,
@@ -299,7 +300,8 @@ def write_stream(path: Path | str, episodes: int, steps: int, rate_hz: float = 3
                                          iterations=steps - 1, final_error_px=float(err[-1]),
                                          final_error_true_px=0.0, max_feature_excursion_px=0.0,
                                          max_camera_excursion_m=0.0, max_camera_rotation_deg=0.0,
-                                         halt_reason="max_iterations")
+                                         halt_reason="max_iterations", missed_measurements=0, unmatched_features=0,
+                                         stale_answers=0)
         writer.write(conn["episode_result"], int(stamps[-1]) + 1, store.serialize_cdr(res, TYPES["episode_result"]))
         count += 1
         clock = int(stamps[-1]) + dt

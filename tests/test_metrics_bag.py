@@ -15,6 +15,7 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
 from vs_interfaces.msg import ControllerStatus, EpisodeInfo, EpisodeProgress, EpisodeResult, FeaturePoints
 from vs_interfaces.srv import StartEpisode
 
@@ -25,7 +26,7 @@ from vs_core.halt import Halt, HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
 from vs_graph import contract
-from vs_graph.convert import fill_twist, stamp_ns
+from vs_graph.convert import fill_twist, stamp_ns, to_stamp
 import bag_oracle as replay
 from vs_metrics.bag import bag_name
 from vs_metrics.episode import EpisodeMetrics
@@ -65,16 +66,21 @@ class Graph:
     """Sim (lockstep, waits for the metrics), a controller (or a stand-in) and the metrics node, and a
     probe that records every message on the episode's topics, all on one stepped executor."""
 
-    def __init__(self, context, bag_dir, method="ibvs", controller=True, lockstep=True, rate=RATE):
-        self.sim = SimNode(context=context, parameter_overrides=[
+    def __init__(self, context, bag_dir, method="ibvs", controller=True, lockstep=True, rate=RATE, sim_args=(),
+                 metrics_params=None, sim_time=None):
+        """sim_args: the simulator's command-line arguments (remappings); metrics_params: further
+        parameters of the metrics node; sim_time: the controller's use_sim_time (default: lockstep)."""
+        self.sim = SimNode(context=context, cli_args=list(sim_args), parameter_overrides=[
             Parameter("lockstep", value=lockstep), Parameter("rate_hz", value=rate),
             Parameter("wait_for_metrics", value=lockstep)])
         self.metrics = MetricsNode(context=context, parameter_overrides=[
-            Parameter("bag_dir", value=str(bag_dir)), Parameter("status_topic", value="controller/status")])
+            Parameter("bag_dir", value=str(bag_dir)), Parameter("status_topic", value="controller/status"),
+            *(Parameter(k, value=v) for k, v in (metrics_params or {}).items())])
         nodes = [self.sim, self.metrics]
         if controller:
             self.controller = ControllerNode(method, "controller", context=context, parameter_overrides=[
-                Parameter("use_sim_time", value=lockstep), Parameter("input_qos", value="reliable" if lockstep else "sensor_data"),
+                Parameter("use_sim_time", value=lockstep if sim_time is None else sim_time),
+                Parameter("input_qos", value="reliable" if lockstep else "sensor_data"),
                 Parameter("control_rate_hz", value=rate), Parameter("max_linear_speed", value=math.inf),
                 Parameter("max_angular_speed", value=math.inf)])
             nodes.append(self.controller)
@@ -91,6 +97,7 @@ class Graph:
                                      (Clock, "/clock", contract.STREAM)):
             self.probe.create_subscription(msg_type, topic, lambda m, t=topic: self.seen[t].append(m), qos)
         self.start = self.probe.create_client(StartEpisode, contract.START_EPISODE)
+        self.stop = self.probe.create_client(Trigger, contract.STOP_EPISODE)
         self.step = Stepper(context, *nodes, self.probe)
         self.step.until(self.start.service_is_ready, what="start_episode service")
         if controller:
@@ -104,6 +111,19 @@ class Graph:
         assert future.result().accepted, future.result().message
         self.step.until(lambda: len(self.metrics.results) > n and self.seen["/episode_result"], timeout, "episode result")
         return self.metrics.results[-1]
+
+    def begin(self, **fields):
+        """Start an episode (without waiting for its result)."""
+        future = self.start.call_async(StartEpisode.Request(**fields))
+        self.step.until(future.done, what="start response")
+        assert future.result().accepted, future.result().message
+
+    def stop_episode(self):
+        """The simulator's stop_episode; its response."""
+        self.step.until(self.stop.service_is_ready, what="stop_episode service")
+        future = self.stop.call_async(Trigger.Request())
+        self.step.until(future.done, what="stop response")
+        return future.result()
 
     def close(self):
         self.step.close()
@@ -331,3 +351,148 @@ def test_an_abort_before_goal_and_camera_info_still_leaves_the_episodes_bag(cont
     assert sorted(bag) == ["/episode", "/episode_result"]
     assert bag["/episode"][0][0] == bag["/episode_result"][0][0] == 7_000_000_000
     assert replay.recorded_result(bag)["halt_reason"] == "no_features"
+
+
+def same_result(a: dict, b: dict) -> bool:
+    """Result dicts equal field by field, NaN equal to NaN (a missed last measurement has no measured error)."""
+    return a.keys() == b.keys() and all(a[k] == b[k] or (isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
+                                        for k in a)
+
+
+EPISODE = dict(method="ibvs", task="t1", value=30.0, noise_px=0.0, depth_mode="true", trial=0, base_seed=0, seed=1,
+               max_iterations=50)
+NO_MEASURED_FEATURES = ["--ros-args", "-r", "features:=sim/features"]
+"""The simulator's own measured features moved away: nobody publishes ``features``."""
+
+
+def test_stop_episode_ends_the_metrics_nodes_episode_as_stopped(context, tmp_path):
+    """stop_episode on the simulator (regression: the metrics node's episode stayed open, without a
+    result, its bag unclosed). Nobody publishes measured features, so measurement 0 waits for them as
+    lockstep does (beyond match_timeout_s); once stopped it waits match_timeout_s more, then ends
+    `stopped` at measurement 0, judged on its true state (one missed measurement): result published,
+    bag closed. A start_episode while an episode runs ends that one as stopped too."""
+    g = Graph(context, tmp_path / "bags", controller=False, sim_args=NO_MEASURED_FEATURES,
+              metrics_params={"match_timeout_s": 0.2})
+    try:
+        g.begin(episode=4, **EPISODE)
+        g.step.until(lambda: g.seen["/features_true"], what="measurement 0")
+        g.step.spin_for(0.5)
+        assert not g.metrics.results and not g.seen["/episode_progress"]
+        assert g.stop_episode().success
+        g.step.until(lambda: g.seen["/episode_result"], what="the stopped episode's result")
+        g.begin(episode=5, **{**EPISODE, "value": 40.0})
+        g.step.until(lambda: g.metrics._record.info.episode == 5 and g.metrics._record.metrics is not None,
+                     what="episode 5 running")
+        g.begin(episode=6, **{**EPISODE, "value": 50.0})
+        g.step.until(lambda: len(g.metrics.results) >= 2, what="the preempted episode's result")
+    finally:
+        g.close()
+    result = g.seen["/episode_result"][0]
+    assert (result.episode, result.halt_reason, result.iterations, result.missed_measurements) == (4, "stopped", 0, 1)
+    assert math.isnan(result.final_error_px) and result.final_error_true_px > 10.0
+    path = tmp_path / "bags" / bag_name("ibvs", "t1", 30.0, 0.0, "true", 0)
+    assert (path / "metadata.yaml").is_file()
+    bag = replay.read_bag(path)
+    assert "/features" not in bag and len(bag["/features_true"]) == 1 and len(bag["/episode_progress"]) == 1
+    assert replay.recorded_result(bag)["halt_reason"] == "stopped"
+    assert same_result(replay.recompute(bag), replay.recorded_result(bag))
+    preempted = g.metrics.results[1]
+    assert (preempted.episode, preempted.halt_reason) == (5, "stopped")
+    assert (tmp_path / "bags" / bag_name("ibvs", "t1", 40.0, 0.0, "true", 0) / "metadata.yaml").is_file()
+
+
+def test_stop_episode_mid_episode_keeps_every_measurement_judged(context, tmp_path):
+    """A stand-in controller answers measurements 0..5 and not 6: the simulator waits at 6 until
+    stop_episode. The episode ends `stopped` at 6, after judging it: its bag has measurements 0..6,
+    the twists of 0..5, and the result recomputes from it."""
+    g = Graph(context, tmp_path / "bags", controller=False)
+    twist_pub = g.probe.create_publisher(TwistStamped, contract.CMD_TWIST, contract.COMMANDS)
+    status_pub = g.probe.create_publisher(ControllerStatus, "/controller/status", contract.STATUS_QOS)
+
+    def answer(msg):
+        if msg.iteration >= 6:
+            return
+        twist = TwistStamped()
+        twist.header.stamp = msg.header.stamp
+        fill_twist(twist.twist, np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3]))  # a roll: the error changes, no steady halt
+        status = ControllerStatus(code=ControllerStatus.OK, method="ibvs", episode=msg.episode, iteration=msg.iteration)
+        status.header.stamp = msg.header.stamp
+        twist_pub.publish(twist)
+        status_pub.publish(status)
+
+    g.probe.create_subscription(FeaturePoints, contract.FEATURES, answer, contract.STREAM)
+    try:
+        g.step.until(lambda: twist_pub.get_subscription_count() >= 2 and status_pub.get_subscription_count() >= 1,
+                     what="discovery")
+        g.begin(episode=1, **EPISODE)
+        g.step.until(lambda: any(m.iteration == 6 for m in g.seen["/episode_progress"]), what="measurement 6 judged")
+        assert not g.metrics.results
+        assert "stopped at measurement 6" in g.stop_episode().message
+        g.step.until(lambda: g.seen["/episode_result"], what="episode result")
+    finally:
+        g.close()
+    result = g.seen["/episode_result"][-1]
+    assert (result.halt_reason, result.iterations, result.missed_measurements) == ("stopped", 6, 0)
+    bag = replay.read_bag(tmp_path / "bags" / bag_name("ibvs", "t1", 30.0, 0.0, "true", 0))
+    assert [m.iteration for _, m in bag["/features"]] == list(range(7))
+    assert len(bag["/cmd_twist"]) == len(bag["/controller/status"]) == 6
+    assert same_result(replay.recompute(bag), replay.recorded_result(bag))
+
+
+def test_a_lockstep_controller_on_another_clock_halts_as_stale_input(context, tmp_path):
+    """A controller started without use_sim_time in lockstep answers every measurement with a zero twist
+    and STALE_INPUT (regression: 300 of them ended as a clean-looking max_iterations). The episode
+    halts at measurement 0 as stale_input, the answer counted."""
+    g = Graph(context, tmp_path / "bags", "ibvs", sim_time=False)
+    try:
+        result = g.run(episode=0, **{**EPISODE, "max_iterations": 300})
+        g.step.spin_for(0.2)
+        assert not g.sim.episode.running and g.sim.episode.stop_reason == "stale_input"
+    finally:
+        g.close()
+    assert (result.halt_reason, result.iterations, result.stale_answers) == ("stale_input", 0, 1)
+    assert g.seen["/episode_progress"][-1].halt_reason == "stale_input"
+    statuses = [m for m in g.seen["/controller/status"] if m.code == ControllerStatus.STALE_INPUT]
+    assert statuses and "different clocks" in statuses[0].message
+    bag = replay.read_bag(tmp_path / "bags" / bag_name("ibvs", "t1", 30.0, 0.0, "true", 0))
+    assert same_result(replay.recompute(bag), replay.recorded_result(bag))
+
+
+def test_measured_features_are_paired_with_the_measurement_of_their_stamp(context, tmp_path):
+    """At a fixed rate, a stand-in camera pipeline between the simulator and the controller drops every
+    third measurement and numbers the rest in arrival order, as a detector behind a lossy link does,
+    and once publishes features with a stamp of no measurement. Regression: the metrics node paired
+    them by iteration, comparing measurements with the truth of others (final_error_true_px 3.37 against
+    0.93 measured on the image path). Paired by stamp, the noise-free measured error is the true one;
+    the dropped measurements and the stray message are counted, and the result recomputes from the bag."""
+    g = Graph(context, tmp_path / "bags", "ibvs", lockstep=False, rate=50.0, sim_args=NO_MEASURED_FEATURES)
+    relay = g.probe.create_publisher(FeaturePoints, contract.FEATURES, contract.STREAM)
+    passed, dropped = [], []
+
+    def forward(msg):
+        if msg.iteration % 3 == 2:
+            dropped.append(stamp_ns(msg.header.stamp))
+            return
+        msg.iteration = len(passed)
+        passed.append(stamp_ns(msg.header.stamp))
+        relay.publish(msg)
+        if len(passed) == 2:  # a stray message, stamped 1 us after a measurement
+            stray = FeaturePoints(episode=msg.episode, iteration=999, u=msg.u, v=msg.v, depth=msg.depth)
+            stray.header.stamp = to_stamp(passed[-1] + 1000)
+            relay.publish(stray)
+
+    g.probe.create_subscription(FeaturePoints, "/sim/features", forward, contract.STREAM)
+    try:
+        g.step.until(lambda: relay.get_subscription_count() >= 2, what="relay matched")
+        result = g.run(timeout=30.0, episode=2, **{**EPISODE, "task": "t3", "value": 20.0, "max_iterations": 300})
+        g.step.spin_for(0.2)
+    finally:
+        g.close()
+    halt_stamp = stamp_ns(result.header.stamp)
+    assert result.halt_reason == "success"
+    assert result.final_error_px == pytest.approx(result.final_error_true_px, abs=1e-9)
+    assert result.missed_measurements == sum(s <= halt_stamp for s in dropped) > 3
+    assert result.unmatched_features == 1
+    bag = replay.read_bag(tmp_path / "bags" / bag_name("ibvs", "t3", 20.0, 0.0, "true", 0))
+    assert len(bag["/features"]) + result.missed_measurements == len(bag["/features_true"]) == result.iterations + 1
+    assert same_result(replay.recompute(bag), replay.recorded_result(bag))

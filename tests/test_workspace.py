@@ -151,13 +151,14 @@ def test_episode_result_fields_and_roundtrip():
         'value': 'double', 'noise_px': 'double', 'depth_mode': 'string', 'trial': 'uint32',
         'seed': 'uint64', 'iterations': 'uint32', 'final_error_px': 'double',
         'final_error_true_px': 'double', 'max_feature_excursion_px': 'double',
-        'max_camera_excursion_m': 'double', 'max_camera_rotation_deg': 'double', 'halt_reason': 'string'}
+        'max_camera_excursion_m': 'double', 'max_camera_rotation_deg': 'double', 'halt_reason': 'string',
+        'missed_measurements': 'uint32', 'unmatched_features': 'uint32', 'stale_answers': 'uint32'}
     assert EpisodeResult.get_fields_and_field_types() == expected
     msg = EpisodeResult(episode=7, method='pcsh', task='t1', value=90.0, noise_px=0.5,
                         depth_mode='true', trial=2, seed=2**63 + 5, iterations=150, final_error_px=0.3,
                         final_error_true_px=0.1, max_feature_excursion_px=310.0,
                         max_camera_excursion_m=0.42, max_camera_rotation_deg=91.5,
-                        halt_reason='success')
+                        halt_reason='success', missed_measurements=3, unmatched_features=1, stale_answers=2)
     assert _roundtrip(msg) == msg
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from vs_core.engine import METRICS
-from vs_core.halt import Halt, HaltCriteria
+from vs_core.halt import EXTERNAL_HALTS, Halt, HaltCriteria
 from vs_graph.convert import halt_criteria, matrix_from_quaternion
 from vs_bag.read import Bag, BagError
 from vs_bag.steps import EpisodeContext, EpisodeEnd, EpisodeStream, Steps
@@ -168,7 +168,7 @@ class _Recompute:
             self.stopped = True
         else:
             f_star = ctx.intrinsics.to_core(ctx.goal_xy[:, 0], ctx.goal_xy[:, 1])
-            self.metrics = EpisodeMetrics(criteria, f_star)
+            self.metrics = EpisodeMetrics(criteria, f_star, bool((ctx.info or {}).get("lockstep")))
 
     def feed(self, steps: Steps) -> None:
         if self.stopped:
@@ -221,9 +221,10 @@ class _Recompute:
             if not out.problems:
                 out.problems.append("no measurement recorded")
             return out
-        if self.halt == Halt.RUNNING and recorded and recorded.get("halt_reason") == Halt.NODE_DIED.label:
-            self.metrics.end(Halt.NODE_DIED)  # aborted: the metrics node ends it the same way
-            self.halt = Halt.NODE_DIED
+        external = [h for h in EXTERNAL_HALTS if recorded and recorded.get("halt_reason") == h.label]
+        if self.halt == Halt.RUNNING and external:
+            self.metrics.end(external[0])  # ended from outside: the metrics node ends it the same way
+            self.halt = external[0]
         metrics = self.metrics.row()
         if self.halt == Halt.RUNNING:
             metrics["halt_reason"] = None

@@ -17,7 +17,10 @@ from vs_core.geometry import rotation_angle
 
 
 class Halt(LabelledIntEnum):
-    """Halt reason of an episode; RUNNING while it goes on."""
+    """Halt reason of an episode; RUNNING while it goes on. SUCCESS .. NO_VALID_DECOMPOSITION are the
+    batch engine's; the rest exist only in the node graph (docs/spec.md "Halt criteria"): NODE_DIED,
+    NO_FEATURES and STOPPED end an episode from outside (``EXTERNAL_HALTS``), STALE_INPUT is a
+    lockstep controller that answered a measurement as stale (its clock is not the simulation's)."""
 
     RUNNING = 0
     SUCCESS = 1
@@ -31,6 +34,13 @@ class Halt(LabelledIntEnum):
     NO_VALID_DECOMPOSITION = 9
     NODE_DIED = 10
     NO_FEATURES = 11
+    STOPPED = 12
+    STALE_INPUT = 13
+
+
+EXTERNAL_HALTS = (Halt.NODE_DIED, Halt.NO_FEATURES, Halt.STOPPED)
+"""Halts from outside the criteria and the controller's answers (a node died, the perception lost the
+target, the simulator's stop_episode): the episode ends at the last measurement judged."""
 
 
 LAW_FAILURE_HALT = {

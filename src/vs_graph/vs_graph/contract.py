@@ -24,6 +24,7 @@ CMD_TWIST = "cmd_twist"
 STATUS = "~/status"
 EPISODE_RESULT = "episode_result"
 EPISODE_PROGRESS = "episode_progress"
+EPISODE_STOPPED = "episode_stopped"
 CLOCK = "/clock"
 
 # --- services -------------------------------------------------------------------------------------

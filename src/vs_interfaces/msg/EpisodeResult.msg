@@ -37,5 +37,17 @@ float64 max_camera_excursion_m
 float64 max_camera_rotation_deg
 # Why the episode stopped: a label of vs_core.halt.Halt: "success", "steady", "max_iterations",
 # "diverged_retreat", "diverged_depth", "diverged_fov", "singular_jacobian", "homography_failed",
-# "no_valid_decomposition" or "node_died" [-].
+# "no_valid_decomposition", and in the node graph "node_died", "no_features", "stopped" (the simulator's
+# stop_episode) or "stale_input" (in lockstep, the controller answered a measurement as stale: its clock is
+# not the simulation's) [-].
 string halt_reason
+# Measurements 0..iterations of the simulator for which no measured features came (matched by header
+# stamp: a frame dropped on the image path, or features lost); they were judged on the true state only
+# (no success or steady there, final_error_px NaN if it is the last) [-].
+uint32 missed_measurements
+# Measured feature messages of the episode whose stamp is that of no measurement of the simulator (a
+# detector that restamps, or features that came after their measurement was given up): never paired [-].
+uint32 unmatched_features
+# Measurements the controller answered with STALE_INPUT (a zero twist: its input was older or newer than
+# its command timeout, or stamped on another clock) [-].
+uint32 stale_answers

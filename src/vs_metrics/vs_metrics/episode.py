@@ -3,7 +3,9 @@
 A thin wrapper of vs_core.halt (``Tracker``, ``observe``, ``law_failure_halt``) on a batch of one,
 called exactly as vs_core.engine.run calls it, so the metrics node, a bag replay and the batch
 engine apply the same criteria with the same code. Arrays: features (N, 2) [px] in core
-coordinates, depths (N,) [m], camera pose T_wc (4, 4) in the goal frame.
+coordinates, depths (N,) [m], camera pose T_wc (4, 4) in the goal frame. A measurement whose measured
+features never came is observed with them NaN: judged on the true state alone (divergence,
+max_iterations), never a success or part of a steady window.
 """
 
 from __future__ import annotations
@@ -16,13 +18,20 @@ from vs_core.halt import Halt, HaltCriteria, Tracker, law_failure_halt, observe
 
 
 class EpisodeMetrics:
-    """Halt state and metrics of one episode; ``observe`` measurement k = 0, 1, ... in order."""
+    """Halt state and metrics of one episode; ``observe`` measurement k = 0, 1, ... in order.
 
-    def __init__(self, criteria: HaltCriteria, f_star: np.ndarray):
+    lockstep: the episode runs in lockstep, where a controller's STALE_INPUT answer can only mean that
+    its clock is not the simulation's: it halts the episode (STALE_INPUT). At a fixed rate such answers
+    (input late beyond the controller's timeout) are counted in ``stale_answers``."""
+
+    def __init__(self, criteria: HaltCriteria, f_star: np.ndarray, lockstep: bool = False):
         self.criteria = criteria
         self.f_star = np.asarray(f_star, dtype=float)[None]
+        self.lockstep = bool(lockstep)
         self.tracker: Tracker | None = None
         self.halt = Halt.RUNNING
+        self.stale_answers = 0
+        """Measurements the controller answered with STALE_INPUT."""
 
     @property
     def iteration(self) -> int:
@@ -46,7 +55,13 @@ class EpisodeMetrics:
     def control(self, code: int, law_status: int) -> Halt:
         """Take the controller's status (ControllerStatus code and law_status) for the last measurement:
         a LAW_FAILURE halts there, by its law status; one without a law failure status (the law gave a
-        non-finite twist) counts as a singular Jacobian. RUNNING for any other code."""
+        non-finite twist) counts as a singular Jacobian. STALE_INPUT is counted, and halts in lockstep.
+        RUNNING for any other code."""
+        if code == ControllerStatus.STALE_INPUT:
+            self.stale_answers += 1
+            if self.lockstep:
+                self.halt = Halt.STALE_INPUT
+            return self.halt
         if code != ControllerStatus.LAW_FAILURE:
             return Halt.RUNNING
         halt = Halt(int(law_failure_halt(np.asarray(law_status))))
@@ -54,7 +69,7 @@ class EpisodeMetrics:
         return self.halt
 
     def end(self, halt: Halt) -> None:
-        """End the episode for a reason outside the criteria (node_died)."""
+        """End the episode for a reason outside the criteria (vs_core.halt.EXTERNAL_HALTS)."""
         self.halt = halt
 
     def row(self) -> dict:

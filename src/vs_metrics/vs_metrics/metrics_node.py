@@ -1,10 +1,21 @@
 """The metrics node: halt criteria and metrics of each episode, its result, and its bag.
 
-It joins the streams of one measurement (features, features_true by (episode, iteration); camera_pose,
-and /clock in lockstep, by stamp), applies vs_core's halt criteria to it (``EpisodeMetrics``, the batch
-engine's code), publishes its verdict on ``episode_progress`` (the simulator stops at a halt verdict;
-in lockstep it also waits for it), then takes the controller's twist and status for that measurement:
-a law failure halts there. At a halt it publishes the EpisodeResult and closes the episode's bag.
+It joins the streams of one measurement: the simulator's features_true k (by (episode, iteration)),
+then by its stamp the camera_pose, /clock in lockstep, and the measured features (a camera pipeline
+keeps the image's stamp, and numbers frames as they come, so only the stamp says which measurement a
+detection is of). It applies vs_core's halt criteria to it (``EpisodeMetrics``, the batch engine's
+code), publishes its verdict on ``episode_progress`` (the simulator stops at a halt verdict; in
+lockstep it also waits for it), then takes the controller's twist and status for that measurement: a
+law failure halts there, and so does, in lockstep, a STALE_INPUT answer (the controller is on another
+clock). At a halt it publishes the EpisodeResult and closes the episode's bag.
+
+Measured features that do not come for a measurement are given up on, at a fixed rate, once features
+of a later stamp came or after ``match_timeout_s``: the measurement is judged on its true state alone
+and counted (``missed_measurements``); measured features whose stamp is no measurement's are counted
+(``unmatched_features``); both with a warning, never paired with another measurement. The
+simulator's notice on ``episode_stopped`` (its stop_episode) ends the episode as ``stopped`` once
+every measurement it published is judged (or after ``match_timeout_s``); a new episode ends a
+running one the same way.
 
 The bag holds, in stamp order: the episode's EpisodeInfo, goal_features and camera_info (stamped with
 measurement 0), then for every measurement k = 0..K its /clock, features, features_true, camera_pose
@@ -16,6 +27,7 @@ bytes as they came.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,7 +41,7 @@ from sensor_msgs.msg import CameraInfo
 from vs_interfaces.msg import ControllerStatus, EpisodeInfo, EpisodeProgress, EpisodeResult, FeaturePoints
 from vs_interfaces.srv import AbortEpisode
 
-from vs_core.halt import Halt
+from vs_core.halt import EXTERNAL_HALTS, Halt
 from vs_graph import cdr, contract, wire
 from vs_graph.convert import Intrinsics, halt_criteria, matrix_from_quaternion, point_arrays, stamp_ns, to_stamp
 from vs_graph.params import declare, load_spec
@@ -43,6 +55,8 @@ ABORT_REASONS = {h.label: h for h in (Halt.NODE_DIED, Halt.NO_FEATURES)}
 """The halt reasons abort_episode takes (vs_interfaces/AbortEpisode)."""
 MAX_BUFFERED = 4096
 """Messages kept per stream while waiting for the rest of their measurement (or for their episode)."""
+PATIENCE_CHECK_S = 0.05
+"""Period of the check whether a measurement waited ``match_timeout_s`` (wall time)."""
 TYPES = {"episode": EpisodeInfo, "goal": FeaturePoints, "camera_info": CameraInfo, "features": FeaturePoints,
          "features_true": FeaturePoints, "pose": PoseStamped, "twist": TwistStamped, "status": ControllerStatus,
          "clock": Clock, "progress": EpisodeProgress, "result": EpisodeResult}
@@ -60,10 +74,19 @@ class Record:
     awaiting_control: bool = False
     measurement: list = field(default_factory=list)
     done: bool = False
+    stop_after: int | None = None
+    """The last measurement the simulator published before it stopped the episode (episode_stopped)."""
+    waiting_since: float | None = None
+    """Monotonic time since which the episode waits at the same point (None: not waiting)."""
+    paired: set = field(default_factory=set)
+    """Stamps of the measurements observed with their measured features (a resent copy is no news)."""
+    missed: int = 0
+    unmatched: int = 0
 
 
 class MetricsNode(Node):
-    """Parameters: parameters.yaml. Service abort_episode ends the running episode (node_died, no_features)."""
+    """Parameters: parameters.yaml. Service abort_episode ends the running episode (node_died,
+    no_features); the simulator's episode_stopped ends it as stopped."""
 
     def __init__(self, name: str = "metrics_node", **node_kwargs):
         super().__init__(name, **node_kwargs)
@@ -78,9 +101,11 @@ class MetricsNode(Node):
         self._goal: FeaturePoints | None = None
         self._camera: Intrinsics | None = None
         self._latched: dict[str, bytes] = {}
-        # (episode, iteration) -> (wire.Features, bytes); stamp -> (decoded, bytes)
-        self._points: dict[str, dict] = {"features": {}, "features_true": {}}
-        self._stamped: dict[str, dict] = {"pose": {}, "twist": {}, "status": {}, "clock": {}}
+        self._stops: dict[int, int] = {}
+        """episode -> its last measurement, of episode_stopped notices that came before their EpisodeInfo."""
+        # features_true: (episode, iteration) -> (wire.Features, bytes); the rest: stamp -> (decoded, bytes)
+        self._points: dict[str, dict] = {"features_true": {}}
+        self._stamped: dict[str, dict] = {"features": {}, "pose": {}, "twist": {}, "status": {}, "clock": {}}
 
         self._result_pub = self.create_publisher(EpisodeResult, contract.EPISODE_RESULT, contract.RESULTS)
         self._progress_pub = self.create_publisher(EpisodeProgress, contract.EPISODE_PROGRESS, contract.STREAM)
@@ -91,7 +116,7 @@ class MetricsNode(Node):
                                                     contract.LATCHED),
         }
         raw = {
-            "features": (FeaturePoints, contract.FEATURES, lambda d: self._on_points("features", d), contract.STREAM),
+            "features": (FeaturePoints, contract.FEATURES, self._on_measured, contract.STREAM),
             "features_true": (FeaturePoints, contract.FEATURES_TRUE, lambda d: self._on_points("features_true", d),
                               contract.STREAM),
             "pose": (PoseStamped, contract.CAMERA_POSE, lambda d: self._on_stamped("pose", d), contract.STREAM),
@@ -105,7 +130,9 @@ class MetricsNode(Node):
         self._topic = {kind: sub.topic_name for kind, sub in subs.items()}
         self._topic["progress"] = self._progress_pub.topic_name
         self._topic["result"] = self._result_pub.topic_name
+        self.create_subscription(EpisodeProgress, contract.EPISODE_STOPPED, self._on_stopped, contract.STREAM)
         self.create_service(AbortEpisode, contract.ABORT_EPISODE, self._on_abort)
+        self.create_timer(PATIENCE_CHECK_S, self._advance)
         self.get_logger().info(f"up: bags {'in ' + str(self.bag_dir.resolve()) if cfg['record'] else 'off'}")
 
     @property
@@ -122,9 +149,11 @@ class MetricsNode(Node):
     def _on_episode(self, msg: EpisodeInfo) -> None:
         if msg.episode in self._finished or (self._record is not None and self._record.info.episode == msg.episode):
             return
-        if self._record is not None and not self._record.done:
-            self.get_logger().warning(f"episode {self._record.info.episode} preempted by episode {msg.episode}: no result")
-            self._close_bag(self._record)
+        old = self._record
+        if old is not None and not old.done:
+            self.get_logger().warning(f"episode {old.info.episode} ended as stopped by the start of episode "
+                                      f"{msg.episode}; {self._pending(old)}")
+            self._end(old, Halt.STOPPED)
         stamp0 = stamp_ns(msg.header.stamp)
         for table in self._stamped.values():
             for stamp in [s for s in table if s < stamp0]:
@@ -132,7 +161,20 @@ class MetricsNode(Node):
         for table in self._points.values():
             for key in [k for k in table if k[0] != msg.episode]:
                 del table[key]
-        self._record = Record(info=msg)
+        self._record = Record(info=msg, stop_after=self._stops.pop(msg.episode, None))
+        self._advance()
+
+    def _on_stopped(self, msg: EpisodeProgress) -> None:
+        """The simulator stopped episode ``msg.episode`` after publishing measurement ``msg.iteration``."""
+        rec = self._record
+        if msg.episode in self._finished:
+            return
+        if rec is None or rec.info.episode != msg.episode:
+            self._stops[msg.episode] = msg.iteration
+            while len(self._stops) > MAX_BUFFERED:
+                del self._stops[min(self._stops)]
+            return
+        rec.stop_after = msg.iteration
         self._advance()
 
     def _on_goal(self, msg: FeaturePoints) -> None:
@@ -162,6 +204,26 @@ class MetricsNode(Node):
             _bound(table)
             self._advance()
 
+    def _on_measured(self, data: bytes) -> None:
+        """Measured features, kept by stamp until the measurement of that stamp is judged. A copy of one
+        already paired (a resend) is dropped; one older than the last measurement judged matches none."""
+        try:
+            msg = wire.decode_features(data)
+        except cdr.DecodeError as exc:
+            self._undecodable("features", exc)
+            return
+        rec, table = self._record, self._stamped["features"]
+        if msg.stamp in table or (rec is not None and (msg.stamp in rec.paired or msg.stamp < stamp_ns(rec.info.header.stamp))):
+            return  # a copy, or of an earlier episode
+        if rec is not None and not rec.done and rec.metrics is not None and rec.metrics.iteration >= 0 \
+                and msg.stamp < rec.stamp:
+            self._unmatched(rec, 1, f"features stamped {msg.stamp} ns (iteration {msg.iteration}) came after "
+                                    f"measurement {rec.metrics.iteration} was judged")
+            return
+        table[msg.stamp] = (msg, data)
+        _bound(table)
+        self._advance()
+
     def _on_stamped(self, kind: str, data: bytes) -> None:
         table = self._stamped[kind]
         try:
@@ -184,50 +246,72 @@ class MetricsNode(Node):
     # --- the episode --------------------------------------------------------------------------------
 
     def _advance(self) -> None:
-        """Observe every measurement whose messages are all here, in order, until the halt."""
+        """Observe every measurement whose messages are all here (or given up on), in order, until the halt."""
         rec = self._record
         if rec is None or rec.done or not self.ready:
             return
         if rec.metrics is None:
             self._begin(rec)
         while not rec.done:
+            if rec.stop_after is not None and rec.metrics.iteration >= rec.stop_after:
+                self._end(rec, Halt.STOPPED)
+                return
             if rec.awaiting_control:
                 status = self._stamped["status"].get(rec.stamp)
                 twist = self._stamped["twist"].get(rec.stamp)
                 if status is None or twist is None:
                     # At a fixed rate a controller may miss a measurement (best-effort input): once the
                     # next one is here, go on without this one's answer. In lockstep it always comes.
-                    after = (rec.info.episode, rec.metrics.iteration + 1)
-                    if rec.info.lockstep or not all(after in self._points[k] for k in ("features", "features_true")):
+                    if rec.info.lockstep or self._measurement(rec, rec.metrics.iteration + 1) is None:
+                        self._wait(rec)
                         return
-                halt = rec.metrics.control(status[0].code, status[0].law_status) if status else Halt.RUNNING
+                halt = Halt.RUNNING
+                if status:
+                    halt = rec.metrics.control(status[0].code, status[0].law_status)
+                    if status[0].code == ControllerStatus.STALE_INPUT:
+                        self.get_logger().warning(f"episode {rec.info.episode}: the controller answered measurement "
+                                                  f"{rec.metrics.iteration} with STALE_INPUT (a zero twist): "
+                                                  f"{status[0].message}", throttle_duration_sec=1.0)
                 self._commit(rec, "twist", "status")
-                rec.awaiting_control = False
+                rec.awaiting_control, rec.waiting_since = False, None
                 if halt != Halt.RUNNING:
                     self._write(rec, "progress", rec.stamp, self._publish_progress(rec, halt))
                     self._finish(rec)
                     return
             k = rec.metrics.iteration + 1
-            key = (rec.info.episode, k)
-            meas = self._points["features"].get(key)
-            true = self._points["features_true"].get(key)
-            if meas is None or true is None:
+            parts = self._measurement(rec, k)
+            if parts is None:
+                self._wait(rec)
                 return
+            true, pose, clock, meas = parts
             stamp = true[0].stamp
-            pose = self._stamped["pose"].get(stamp)
-            clock = self._stamped["clock"].get(stamp)
-            if pose is None or (rec.info.lockstep and clock is None):
-                return
+            older = [s for s in self._stamped["features"] if s < stamp]
+            if older:
+                self._unmatched(rec, len(older), f"{len(older)} measured feature message(s) stamped between measurements "
+                                                 f"{k - 1} and {k} match no measurement (first at {older[0]} ns)")
+                for s_ in older:
+                    del self._stamped["features"][s_]
+            f_true = self._camera.to_core(true[0].u, true[0].v)
+            if meas is None:
+                rec.missed += 1
+                self.get_logger().warning(f"episode {rec.info.episode}: no measured features stamped {stamp} ns came "
+                                          f"for measurement {k}: judged on its true state alone",
+                                          throttle_duration_sec=1.0)
+                f_measured = np.full_like(f_true, np.nan)
+            else:
+                f_measured = self._camera.to_core(meas[0].u, meas[0].v)
+                rec.paired.add(stamp)
+                del self._stamped["features"][stamp]
             _, _, position, quaternion = wire.decode_pose(pose[1])
             T = np.eye(4)
             T[:3, :3] = matrix_from_quaternion(*quaternion)
             T[:3, 3] = position
-            halt = rec.metrics.observe(self._camera.to_core(meas[0].u, meas[0].v),
-                                       self._camera.to_core(true[0].u, true[0].v), true[0].depth, T)
-            rec.stamp = stamp
-            del self._points["features"][key], self._points["features_true"][key]
+            halt = rec.metrics.observe(f_measured, f_true, true[0].depth, T)
+            rec.stamp, rec.waiting_since = stamp, None
+            del self._points["features_true"][(rec.info.episode, k)]
             del self._stamped["pose"][stamp]
-            rec.measurement = [("features", meas[1]), ("features_true", true[1]), ("pose", pose[1])]
+            rec.measurement = ([] if meas is None else [("features", meas[1])]) + [("features_true", true[1]),
+                                                                                   ("pose", pose[1])]
             if clock is not None:
                 rec.measurement.insert(0, ("clock", self._stamped["clock"].pop(stamp)[1]))
             rec.measurement.append(("progress", self._publish_progress(rec, halt)))
@@ -237,6 +321,44 @@ class MetricsNode(Node):
                 return
             rec.awaiting_control = True
 
+    def _measurement(self, rec: Record, k: int):
+        """Measurement k's (features_true, camera_pose, /clock or None, measured features or None when
+        given up on), or None while any of them may still come. Measured features are given up on at a
+        fixed rate (or once the simulator stopped) when features of a later stamp came, or after
+        match_timeout_s of waiting; in lockstep the simulator waits for them, and so does this node."""
+        true = self._points["features_true"].get((rec.info.episode, k))
+        if true is None:
+            return None
+        stamp = true[0].stamp
+        pose = self._stamped["pose"].get(stamp)
+        clock = self._stamped["clock"].get(stamp)
+        if pose is None or (rec.info.lockstep and clock is None):
+            return None
+        meas = self._stamped["features"].get(stamp)
+        if meas is None:
+            if rec.info.lockstep and rec.stop_after is None:
+                return None
+            if not (any(s > stamp for s in self._stamped["features"]) or self._impatient(rec)):
+                return None
+        return true, pose, clock, meas
+
+    def _wait(self, rec: Record) -> None:
+        """The episode cannot go on yet: note since when (the patience of match_timeout_s), and end a
+        stopped episode that waited that long for the rest of its measurements."""
+        if rec.waiting_since is None:
+            rec.waiting_since = time.monotonic()
+        elif rec.stop_after is not None and self._impatient(rec):
+            self.get_logger().warning(f"episode {rec.info.episode} stopped after measurement {rec.stop_after}, ended at "
+                                      f"{rec.metrics.iteration}: {self._pending(rec)} after {self.cfg['match_timeout_s']:g} s")
+            self._end(rec, Halt.STOPPED)
+
+    def _impatient(self, rec: Record) -> bool:
+        return rec.waiting_since is not None and time.monotonic() - rec.waiting_since > self.cfg["match_timeout_s"]
+
+    def _unmatched(self, rec: Record, count: int, text: str) -> None:
+        rec.unmatched += count
+        self.get_logger().warning(f"episode {rec.info.episode}: {text}; never paired", throttle_duration_sec=1.0)
+
     def _begin(self, rec: Record) -> None:
         """Start measuring ``rec`` and open its bag. Before goal_features and camera_info (an abort came
         first) nothing can be observed: no goal, and the bag has what is in."""
@@ -244,7 +366,7 @@ class MetricsNode(Node):
         if self.ready:
             x, y, _ = point_arrays(self._goal)
             f_star = self._camera.to_core(x, y)
-        rec.metrics = EpisodeMetrics(halt_criteria(rec.info), f_star)
+        rec.metrics = EpisodeMetrics(halt_criteria(rec.info), f_star, rec.info.lockstep)
         if self.cfg["record"]:
             i = rec.info
             try:
@@ -286,7 +408,14 @@ class MetricsNode(Node):
                                final_error_px=row["final_error_px"], final_error_true_px=row["final_error_true_px"],
                                max_feature_excursion_px=row["max_feature_excursion_px"],
                                max_camera_excursion_m=row["max_camera_excursion_m"],
-                               max_camera_rotation_deg=row["max_camera_rotation_deg"], halt_reason=row["halt_reason"])
+                               max_camera_rotation_deg=row["max_camera_rotation_deg"], halt_reason=row["halt_reason"],
+                               missed_measurements=rec.missed, unmatched_features=rec.unmatched,
+                               stale_answers=rec.metrics.stale_answers)
+        if rec.missed or rec.unmatched or rec.metrics.stale_answers:
+            self.get_logger().warning(f"episode {i.episode} ({row['halt_reason']} at {result.iterations}): "
+                                      f"{rec.missed} measurement(s) without measured features, {rec.unmatched} "
+                                      f"measured feature message(s) of no measurement, {rec.metrics.stale_answers} "
+                                      "STALE_INPUT answer(s) of the controller")
         result.header.stamp = to_stamp(rec.stamp if rec.metrics.tracker is not None else stamp_ns(i.header.stamp))
         rec.done = True
         self._finished.add(i.episode)
@@ -307,11 +436,12 @@ class MetricsNode(Node):
         if rec.awaiting_control:
             missing = [kind for kind in ("twist", "status") if rec.stamp not in self._stamped[kind]]
             return f"measurement {k} observed, waiting for its " + " and ".join(missing)
-        key = (rec.info.episode, k + 1)
-        have = {kind: key in self._points[kind] for kind in ("features", "features_true")}
-        true = self._points["features_true"].get(key)
+        true = self._points["features_true"].get((rec.info.episode, k + 1))
+        have = {"features_true": true is not None}
         if true is not None:
-            have.update(camera_pose=true[0].stamp in self._stamped["pose"], clock=true[0].stamp in self._stamped["clock"])
+            stamp = true[0].stamp
+            have.update(features=stamp in self._stamped["features"], camera_pose=stamp in self._stamped["pose"],
+                        clock=stamp in self._stamped["clock"] or not rec.info.lockstep)
         return f"waiting for measurement {k + 1}: missing " + ", ".join(kind for kind, ok in have.items() if not ok)
 
     def _on_abort(self, request: AbortEpisode.Request, response: AbortEpisode.Response):
@@ -324,15 +454,21 @@ class MetricsNode(Node):
         if rec is None or rec.done:
             response.success, response.message = False, "no episode is running"
             return response
+        self.get_logger().warning(f"episode {rec.info.episode} aborted as {reason.label}; {self._pending(rec)}")
+        self._end(rec, reason)
+        response.success, response.message = True, f"episode {rec.info.episode} ended: {reason.label}"
+        return response
+
+    def _end(self, rec: Record, reason: Halt) -> None:
+        """End ``rec`` for a reason outside the criteria (EXTERNAL_HALTS) with what was judged so far:
+        result published, bag closed."""
+        assert reason in EXTERNAL_HALTS, reason
         if rec.metrics is None:  # no goal or camera_info yet: its bag opens now
             self._begin(rec)
-        self.get_logger().warning(f"episode {rec.info.episode} aborted as {reason.label}; {self._pending(rec)}")
         if rec.measurement:
             self._commit(rec)
         rec.metrics.end(reason)
         self._finish(rec)
-        response.success, response.message = True, f"episode {rec.info.episode} ended: {reason.label}"
-        return response
 
     def close(self) -> None:
         """Close the bag of an unfinished episode (shutdown): readable, without a result."""

@@ -17,3 +17,14 @@ status_topic:
   description: >-
     The controller's status topic (the graph engine names its controller node "controller"; for a
     controller started as pcsh_node use pcsh_node/status).
+match_timeout_s:
+  type: double
+  default: 1.0
+  unit: s
+  description: >-
+    Wall time a measurement waits for its measured features (matched by stamp) once the rest of it is
+    in, at a fixed rate or after the simulator stopped the episode, before it is judged on its true
+    state alone and counted in missed_measurements (features of a later stamp end the wait at once);
+    also how long a stopped episode waits for its last measurements. In lockstep without a stop the
+    node waits as the simulator does.
+  validation: {gt: 0.0}

@@ -42,7 +42,7 @@ from vs_report.stored import ABLATIONS, AblationInfo, SweepSetup, Trajectory, re
 
 REPORT, ATLAS, FIGURES = "report", "atlas", "figures"
 FAILURE_REASONS = ("diverged_retreat", "diverged_depth", "diverged_fov", "singular_jacobian", "homography_failed",
-                   "no_valid_decomposition", "node_died", "no_features")
+                   "no_valid_decomposition", "node_died", "no_features", "stopped", "stale_input")
 
 
 @dataclasses.dataclass(frozen=True)

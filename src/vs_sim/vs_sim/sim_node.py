@@ -22,6 +22,7 @@ from vs_interfaces.msg import EpisodeInfo, EpisodeProgress, FeaturePoints
 from vs_interfaces.srv import StartEpisode
 
 from vs_core.engine import measure, measurement_noise, move
+from vs_core.halt import Halt
 from vs_core.scene import DEPTH_MODES, Scene
 from vs_core.tasks import get_task, start_pose
 from vs_graph import cdr, contract, wire
@@ -87,6 +88,7 @@ class SimNode(Node):
         self._features_pub = self.create_publisher(FeaturePoints, contract.FEATURES, contract.STREAM)
         self._true_pub = self.create_publisher(FeaturePoints, contract.FEATURES_TRUE, contract.STREAM)
         self._pose_pub = self.create_publisher(PoseStamped, contract.CAMERA_POSE, contract.STREAM)
+        self._stopped_pub = self.create_publisher(EpisodeProgress, contract.EPISODE_STOPPED, contract.STREAM)
         goal_pub = self.create_publisher(FeaturePoints, contract.GOAL_FEATURES, contract.LATCHED)
         info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.LATCHED)
         self._clock_pub = self.create_publisher(Clock, contract.CLOCK, contract.STREAM) if self.lockstep else None
@@ -129,7 +131,7 @@ class SimNode(Node):
             response.accepted, response.message = False, str(exc)
             return response
         if self.episode is not None and self.episode.running:
-            self._stop(f"preempted by episode {request.episode}")
+            self._stop(f"preempted by episode {request.episode}", notify=True)
         stamp0 = self._clock_ns + self.dt_ns if self.lockstep else self.get_clock().now().nanoseconds
         info = EpisodeInfo(episode=request.episode, method=request.method, task=request.task, value=value,
                            noise_px=float(request.noise_px), depth_mode=request.depth_mode, trial=request.trial,
@@ -155,14 +157,21 @@ class SimNode(Node):
         if ep is None or not ep.running:
             response.success, response.message = False, "no episode is running"
         else:
-            self._stop("stop_episode")
+            self._stop("stop_episode", notify=True)
             response.success, response.message = True, f"episode {ep.info.episode} stopped at measurement {ep.k}"
         return response
 
-    def _stop(self, reason: str) -> None:
+    def _stop(self, reason: str, notify: bool = False) -> None:
+        """Stop the running episode; ``notify``: tell the metrics node on episode_stopped (a stop from
+        outside, not one of its halts), with the last measurement published."""
         ep = self.episode
         if ep is not None and ep.running:
             ep.running, ep.stop_reason = False, reason
+            if notify:
+                notice = EpisodeProgress(episode=ep.info.episode, iteration=ep.k, halt_reason=Halt.STOPPED.label,
+                                         error_px=float("nan"))
+                notice.header.stamp = to_stamp(ep.stamp)
+                self._stopped_pub.publish(notice)
             if ep.timings:
                 t = np.median(np.array(ep.timings), axis=0) * 1e3
                 self.get_logger().info(
