@@ -37,7 +37,7 @@ from vs_core.geometry import rotation_angle
 from vs_graph.convert import period_ns
 from vs_orchestrator import batch
 from vs_orchestrator.config import Episode
-from vs_orchestrator.image_loop import ImageEpisode, run_episode
+from vs_orchestrator.image_loop import COUNTS, ImageEpisode, run_episode
 
 pytestmark = pytest.mark.system
 
@@ -127,6 +127,27 @@ def test_image_loop_at_a_fixed_rate(ros_domain_id):
     assert np.all(since_start >= np.arange(K) * period_ns(rate)), since_start
 
 
+def test_frames_dropped_before_the_detector_are_reported_never_paired_with_other_measurements(ros_domain_id):
+    """At a fixed rate, a lossy link drops every third camera image before the detector, which numbers
+    the frames it gets as they come. Regression: the metrics node paired features and truth by that
+    number, so a noise-free episode reported final_error_true_px 3.37 against a measured 0.93, without
+    a word. Paired by stamp, the measured error at the halt is the true one within the detector's
+    error, every dropped frame up to the halt is a missed measurement (and the only one), and no
+    feature message is left unmatched."""
+    result = run_episode(ImageEpisode("ibvs", "t1", 30.0, rate_hz=30.0, lockstep=False, max_iterations=300,
+                                      drop_every=3, controller=UNSATURATED))
+    row = result.row
+    assert row["halt_reason"] == "success"
+    assert row["final_error_true_px"] == pytest.approx(row["final_error_px"], abs=0.05)
+    assert row["missed_measurements"] == sum(s <= result.stamps[-1] for s in result.dropped) >= 3
+    assert row["unmatched_features"] == 0  # (stale_answers: as many frames as the machine delays by 0.25 s)
+    paired = np.all(np.isfinite(result.features_measured), axis=(1, 2))
+    assert np.count_nonzero(~paired) == row["missed_measurements"]
+    assert set(result.stamps[~paired]) <= set(result.dropped)
+    error = result.features_measured[paired] - result.features_true[paired]
+    assert np.abs(error).max() < 0.1
+
+
 @pytest.mark.parametrize("method", ["ibvs", "pcsh"])
 def test_image_loop_with_pixel_noise_and_blur_converges(method, ros_domain_id):
     """Pixel noise of 4 grey levels and a 0.8 px blur (the accuracy test's noisy images): still
@@ -157,14 +178,16 @@ def test_an_episode_whose_marker_is_out_of_view_ends_with_no_features(ros_domain
 
 def test_vs_orchestrate_episode_on_the_image_path(capsys):
     """``vs-orchestrate episode --engine graph --features image``, in lockstep and at a fixed rate:
-    the results columns (plus steps_per_s), and the lockstep episode close to the feature loop's."""
+    the results columns (plus the result's counts and steps_per_s), and the lockstep episode close to
+    the feature loop's."""
     from vs_orchestrator.cli import main
 
     base = ["episode", "--method", "ibvs", "--task", "t1", "--value", "30", "--engine", "graph", "--features", "image",
             "--json"]
     assert main(base) == 0
     row = json.loads(capsys.readouterr().out)
-    assert list(row) == [c for c in RESULT_COLUMNS if c != "trial"] + ["steps_per_s"]
+    assert list(row) == [c for c in RESULT_COLUMNS if c != "trial"] + list(COUNTS) + ["steps_per_s"]
+    assert all(row[c] == 0 for c in COUNTS)
     reference = feature_loop("ibvs", "t1", 30.0)[0]
     assert row["halt_reason"] == "success" and abs(row["iterations"] - reference["iterations"]) <= 2
     assert main(base + ["--fixed-rate", "--rate", "30"]) == 0

@@ -16,10 +16,13 @@ simulator's projections (the same for a process-per-node graph and for one proce
 controller and metrics nodes in one executor stepped with ``spin_once``, the simulator in lockstep
 (measurement k, then the twist stamped with its stamp and the metrics node's verdict, then k + 1;
 controllers on simulated time) or at a fixed rate on the wall clock. The metrics node measures the
-episode exactly as in the graph engine. When the detector gives no features for a measurement, the
-metrics node would wait for them forever: the episode is then ended through its abort_episode
-service with halt reason ``no_features`` (in its result and its bag). It is how ``vs-orchestrate episode
---features image`` runs, and the harness of the image-loop tests and benchmark.
+episode exactly as in the graph engine: it pairs the detector's features with the simulator's
+measurement of the same stamp, and counts the measurements whose frame never made it
+(``missed_measurements``; ``drop_every`` drops frames on their way to the detector, a lossy link).
+When the detector gives no features for a measurement in lockstep, the metrics node would wait for
+them forever: the episode is then ended through its abort_episode service with halt reason
+``no_features`` (in its result and its bag). It is how ``vs-orchestrate episode --features image``
+runs, and the harness of the image-loop tests and benchmark.
 """
 
 from __future__ import annotations
@@ -49,13 +52,18 @@ topic remappings (from -> to) and parameters."""
 
 UNSATURATED = {"max_linear_speed": math.inf, "max_angular_speed": math.inf}
 """Controller speed limits off, as the graph engine runs them (the batch engine has none)."""
+LOSSY_IMAGE = "camera/image_lossy"
+"""Where the frames that a lossy link (``ImageEpisode.drop_every``) lets through go to the detector."""
+COUNTS = ("missed_measurements", "unmatched_features", "stale_answers")
+"""The EpisodeResult counts an image-path row carries besides the metrics (vs_interfaces/EpisodeResult)."""
 
 
 @dataclass(frozen=True)
 class ImageEpisode:
     """One episode on the image path (``features="image"``) or, for comparison, on the simulator's
     features (``"sim"``: no camera, no detector). Units: task value deg/m, rates Hz, grey levels, px.
-    camera, detector, controller: further parameters of those nodes."""
+    drop_every: n > 0 drops every n-th camera image (the n-th, 2n-th, ...) on its way to the detector,
+    as a lossy link would; 0 none. camera, detector, controller: further parameters of those nodes."""
 
     method: str
     task: str
@@ -71,6 +79,7 @@ class ImageEpisode:
     noise_sigma: float = 0.0
     blur_sigma_px: float = 0.0
     features: str = "image"
+    drop_every: int = 0
     camera: dict = field(default_factory=dict)
     detector: dict = field(default_factory=dict)
     controller: dict = field(default_factory=dict)
@@ -78,9 +87,11 @@ class ImageEpisode:
 
 @dataclass
 class ImageEpisodeResult:
-    """The episode's metrics row (vs_core.engine.METRICS, halt_reason) and what it went through:
-    poses (K+1, 4, 4), features_true and features_measured (K+1, N, 2) [px], the simulator's stamps
-    of its measurements (K+1,) [ns], detector statuses, wall time [s] from start to halt."""
+    """The episode's metrics row (vs_core.engine.METRICS, halt_reason, COUNTS) and what it went
+    through: poses (K+1, 4, 4), features_true and features_measured (K+1, N, 2) [px] (measured: the
+    features of the measurement's stamp, NaN where none came), the simulator's stamps of its
+    measurements (K+1,) [ns], detector statuses, the stamps of the frames the lossy link dropped [ns],
+    wall time [s] from start to halt."""
 
     row: dict
     poses: np.ndarray
@@ -89,6 +100,7 @@ class ImageEpisodeResult:
     stamps: np.ndarray
     detector_codes: list
     wall_s: float
+    dropped: list = field(default_factory=list)
 
     @property
     def steps_per_s(self) -> float:
@@ -99,7 +111,7 @@ def episode_row(method: str, task: str, value: float, depth_mode: str = "true", 
                 seed: int = 0, max_iterations: int = 300, rate_hz: float = 32.0, lockstep: bool = True,
                 noise_sigma: float = 0.0, blur_sigma_px: float = 0.0, bag_dir: str | None = None) -> dict:
     """One image-path episode as a results row (vs_core.engine.RESULT_COLUMNS; noise_px 0, trial
-    0, plus steps_per_s), on a ROS domain claimed like the graph engine's, with the controller
+    0, plus the COUNTS and steps_per_s), on a ROS domain claimed like the graph engine's, with the controller
     unsaturated as in the graph engine (``vs-orchestrate episode --engine graph --features image``)."""
     from vs_orchestrator.graph import claim_domains
 
@@ -163,11 +175,17 @@ def run_episode(ep: ImageEpisode, timeout_s: float = 120.0, executor_kind: str =
         nodes.append(SimNode(context=context, cli_args=remap_args("sim_node") if image else [],
                              parameter_overrides=params({"lockstep": ep.lockstep, "rate_hz": float(ep.rate_hz),
                                                          "wait_for_metrics": ep.lockstep})))
+        dropper = None
         if image:
             nodes.append(CameraNode(context=context, cli_args=remap_args("camera_node"), parameter_overrides=params(
                 {"width": ep.width, "height": ep.height, "noise_sigma": float(ep.noise_sigma),
                  "blur_sigma_px": float(ep.blur_sigma_px), **ep.camera})))
-            nodes.append(DetectorNode(context=context, cli_args=remap_args("detector_node"), parameter_overrides=params(
+            detector_args = remap_args("detector_node")
+            if ep.drop_every > 0:  # the first rule for a name wins: the lossy link's goes first
+                dropper = _FrameDropper(context, ep.drop_every, IMAGE_PATH["detector_node"]["remap"]["image"], LOSSY_IMAGE)
+                nodes.append(dropper.node)
+                detector_args = ["--ros-args", "-r", f"image:={LOSSY_IMAGE}", *detector_args[1:]]
+            nodes.append(DetectorNode(context=context, cli_args=detector_args, parameter_overrides=params(
                 {**IMAGE_PATH["detector_node"]["parameters"], **ep.detector})))
         controller = ControllerNode(ep.method, context=context, parameter_overrides=params(
             {"control_rate_hz": float(ep.rate_hz), "input_qos": "reliable", "depth_mode": ep.depth_mode,
@@ -195,13 +213,39 @@ def run_episode(ep: ImageEpisode, timeout_s: float = 120.0, executor_kind: str =
         wall = time.perf_counter() - start
         if not ep.lockstep:
             harness.stop(executor, timeout_s)
-        return harness.outcome(wall)
+        return harness.outcome(wall, [] if dropper is None else dropper.dropped)
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+class _FrameDropper:
+    """A lossy link: forwards the images of ``source`` to ``target``, dropping every ``every``-th."""
+
+    def __init__(self, context, every: int, source: str, target: str):
+        import rclpy
+        from sensor_msgs.msg import Image
+
+        from vs_graph import contract
+        from vs_graph.convert import stamp_ns
+
+        self.node = n = rclpy.create_node("lossy_link", context=context)
+        self.dropped: list[int] = []
+        """Stamps of the images dropped [ns]."""
+        self._count = 0
+        publisher = n.create_publisher(Image, target, contract.STREAM)
+
+        def forward(msg) -> None:
+            self._count += 1
+            if self._count % every == 0:
+                self.dropped.append(stamp_ns(msg.header.stamp))
+            else:
+                publisher.publish(msg)
+
+        n.create_subscription(Image, source, forward, contract.STREAM)
 
 
 class _Harness:
@@ -255,7 +299,8 @@ class _Harness:
             "metrics ready": lambda: self.metrics.ready,
             "start_episode, abort_episode": lambda: self._start.service_is_ready() and self._abort.service_is_ready(),
             "camera_pose -> camera, metrics": lambda: n.count_subscribers(contract.CAMERA_POSE) >= (3 if image else 2),
-            "camera/image -> detector": lambda: not image or n.count_subscribers("camera/image") >= 1,
+            "camera/image -> detector": lambda: not image or n.count_subscribers("camera/image") >= 1 and (
+                self.ep.drop_every == 0 or n.count_subscribers(LOSSY_IMAGE) >= 1),
             "features -> controller, metrics": lambda: n.count_subscribers(contract.FEATURES) >= 3,
             "cmd_twist -> sim, metrics": lambda: n.count_subscribers(contract.CMD_TWIST) >= 2,
             "episode_progress -> sim": lambda: n.count_subscribers(contract.EPISODE_PROGRESS) >= 1,
@@ -314,7 +359,10 @@ class _Harness:
                 self.lost = msg.iteration
 
     def _on_measured(self, msg) -> None:
-        self.measured.setdefault(msg.iteration, np.stack([msg.u, msg.v], -1))
+        from vs_graph.convert import stamp_ns
+
+        # by stamp: the detector keeps the image's (the measurement's), and numbers frames as they come
+        self.measured.setdefault(stamp_ns(msg.header.stamp), np.stack([msg.u, msg.v], -1))
 
     def _on_true(self, msg) -> None:
         from vs_graph.convert import stamp_ns
@@ -331,7 +379,7 @@ class _Harness:
         if msg.episode == 0:
             self.result = msg
 
-    def outcome(self, wall_s: float) -> ImageEpisodeResult:
+    def outcome(self, wall_s: float, dropped: list) -> ImageEpisodeResult:
         from vs_core.engine import METRICS
 
         r = self.result
@@ -339,10 +387,13 @@ class _Harness:
         row.update({name: getattr(r, name) for name in METRICS})
         row["iterations"] = int(row["iterations"])
         row["halt_reason"] = r.halt_reason
+        row.update({name: int(getattr(r, name)) for name in COUNTS})
         K = row["iterations"] + 1 if self.lost is None else self.lost
-        K = min(K, len(self.measured), len(self.true))
+        K = min(K, len(self.true))
+        if self.lost is not None:  # measurements 0..K-1 had features
+            K = min(K, len(self.measured))
         stamps = np.array([self.true[k][1] for k in range(K)], dtype=np.int64)
-        poses = np.array([self.poses[self.true[k][1]] for k in range(K)])
+        poses = np.array([self.poses[s] for s in stamps])
         f_true = np.array([self.true[k][0] for k in range(K)])
-        f_meas = np.array([self.measured[k] for k in range(K)])
-        return ImageEpisodeResult(row, poses, f_true, f_meas, stamps, self.detector_codes, wall_s)
+        f_meas = np.array([self.measured.get(int(s), np.full_like(f, np.nan)) for s, f in zip(stamps, f_true)])
+        return ImageEpisodeResult(row, poses, f_true, f_meas, stamps, self.detector_codes, wall_s, list(dropped))
