@@ -5,8 +5,9 @@ An Image carries no episode or iteration, but the simulator announces each episo
 lockstep it stamps measurement k exactly stamp_0 + k / rate_hz (docs/node-graph.md "Lockstep"), so
 a frame's index is ``round((stamp - stamp_0) * rate_hz)``, whatever was dropped or resent. At a
 fixed rate the stamps are wall-clock times, so frames stamped from stamp_0 on are numbered in
-arrival order. Without an announcement (a real camera), frames are episode 0, numbered in arrival
-order from 0.
+arrival order: after a lost frame that is no longer the simulator's index, and only the stamp says
+which measurement a frame is (the metrics node pairs by stamp). Without an announcement (a real
+camera), frames are episode 0, numbered in arrival order from 0.
 """
 
 from __future__ import annotations
