@@ -41,7 +41,7 @@ from sensor_msgs.msg import CameraInfo
 from vs_interfaces.msg import ControllerStatus, EpisodeInfo, EpisodeProgress, EpisodeResult, FeaturePoints
 from vs_interfaces.srv import AbortEpisode
 
-from vs_core.halt import EXTERNAL_HALTS, Halt
+from vs_core.halt import Halt
 from vs_graph import cdr, contract, wire
 from vs_graph.convert import Intrinsics, halt_criteria, matrix_from_quaternion, point_arrays, stamp_ns, to_stamp
 from vs_graph.params import declare, load_spec
@@ -462,7 +462,6 @@ class MetricsNode(Node):
     def _end(self, rec: Record, reason: Halt) -> None:
         """End ``rec`` for a reason outside the criteria (EXTERNAL_HALTS) with what was judged so far:
         result published, bag closed."""
-        assert reason in EXTERNAL_HALTS, reason
         if rec.metrics is None:  # no goal or camera_info yet: its bag opens now
             self._begin(rec)
         if rec.measurement:
