@@ -493,6 +493,16 @@ def test_measured_features_are_paired_with_the_measurement_of_their_stamp(contex
     assert result.final_error_px == pytest.approx(result.final_error_true_px, abs=1e-9)
     assert result.missed_measurements == sum(s <= halt_stamp for s in dropped) > 3
     assert result.unmatched_features == 1
-    bag = replay.read_bag(tmp_path / "bags" / bag_name("ibvs", "t3", 20.0, 0.0, "true", 0))
+    path = tmp_path / "bags" / bag_name("ibvs", "t3", 20.0, 0.0, "true", 0)
+    bag = replay.read_bag(path)
     assert len(bag["/features"]) + result.missed_measurements == len(bag["/features_true"]) == result.iterations + 1
     assert same_result(replay.recompute(bag), replay.recorded_result(bag))
+    # vs-bag joins the recorded features to the measurement of their stamp too: it cannot recompute past
+    # the first missed measurement, and says so, rather than comparing a measurement with another's truth.
+    from vs_bag.read import find_bags
+    from vs_bag.tools import recompute
+
+    (episode,), _ = recompute(find_bags(path)[0])
+    first_missed = min(k for k in range(result.iterations + 1) if stamp_ns(bag["/features_true"][k][1].header.stamp) in dropped)
+    assert f"measurement {first_missed} missing" in " ".join(episode.problems)
+    assert episode.metrics["iterations"] == first_missed - 1  # it stopped there

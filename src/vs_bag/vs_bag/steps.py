@@ -5,11 +5,12 @@ name (``/features``, ``/ns/features``; a controller's status is any ``.../status
 ControllerStatus), so a namespace does not matter. The spine of the table is ``features``: one step
 per measurement. The other streams are joined to it by what identifies a measurement:
 
-- ``features_true``, ``episode_progress``: (episode, iteration);
+- ``features_true``, ``episode_progress``, ``camera_pose``, ``cmd_twist`` (TwistStamped): the features'
+  stamp, the measurement's (a camera pipeline keeps the image's stamp but numbers its frames as they
+  come, so its iteration need not be the simulator's: ``iteration_true`` is); a plain Twist on
+  ``cmd_twist`` answers the last measurement logged before it;
 - the controller status: (episode, iteration) and the features' stamp (waiting and timeout statuses
-  carry the node's clock instead and match nothing);
-- ``camera_pose``, ``cmd_twist`` (TwistStamped): the features' stamp; a plain Twist on ``cmd_twist``
-  answers the last measurement logged before it.
+  carry the node's clock instead and match nothing).
 
 A bag from a camera pipeline may hold only ``features``, ``goal_features``, ``camera_info`` and
 ``cmd_twist``; the missing columns are NaN (or -1, "") and ``EpisodeStream.roles`` says which
@@ -114,8 +115,8 @@ class Steps:
     """Consecutive measurements of one episode. ``columns`` (all with leading axis n):
 
     iteration, stamp_ns, log_ns (n,) int64; x, y, depth (n, N) [px, px, m] of ``features`` (image
-    coordinates as recorded; depth NaN when absent); x_true, y_true, depth_true (n, N) of
-    ``features_true``; position (n, 3) [m] and orientation (n, 4) (x, y, z, w) of ``camera_pose``;
+    coordinates as recorded; depth NaN when absent); iteration_true (n,) (-1: none), x_true, y_true,
+    depth_true (n, N) of ``features_true``; position (n, 3) [m] and orientation (n, 4) (x, y, z, w) of ``camera_pose``;
     twist (n, 6) [m/s, rad/s] of ``cmd_twist``; status_code, law_status (n,) int (-1: none),
     status_error_px (n,) [px]; progress_halt (n,) object ("" none), progress_error_px (n,) [px].
     """
@@ -298,12 +299,13 @@ class EpisodeStream:
         c = b.columns
         cols: dict[str, np.ndarray] = {"log_ns": b.log_ns}
         if role == "features_true":
-            cols["key"] = _pair_key(c["episode"], c["iteration"])
+            cols["key"] = _stamp(c)
+            cols["iteration_true"] = c["iteration"].astype(np.int64)
             x = _matrix(c["u"])
             cols["x_true"], cols["y_true"] = x, _pad(_matrix(c["v"]), x.shape[1])
             cols["depth_true"] = _pad(_matrix(c["depth"]), x.shape[1])
         elif role == "progress":
-            cols["key"] = _pair_key(c["episode"], c["iteration"])
+            cols["key"] = _stamp(c)
             cols["progress_halt"] = c["halt_reason"]
             cols["progress_error_px"] = c["error_px"].astype(float)
         elif role == "status":
@@ -387,7 +389,7 @@ class EpisodeStream:
         spine = self._spine.columns
         if not len(part):
             return np.full(len(self._spine), -1, dtype=np.int64)
-        if role in ("features_true", "progress", "status"):
+        if role == "status":
             spine_key = _pair_key(spine["episode"], spine["iteration"])
         elif role == "twist" and self._twist_by_order:
             spine_key = spine["seq"]
@@ -405,13 +407,15 @@ class EpisodeStream:
     def _fill(self, cols: dict, matches: dict, cut: int) -> None:
         n_points = cols["x"].shape[1]
         defaults = {
+            "iteration_true": -1,
             "x_true": np.nan, "y_true": np.nan, "depth_true": np.nan, "position": np.nan, "orientation": np.nan,
             "twist": np.nan, "status_code": -1, "law_status": -1, "status_error_px": np.nan,
             "progress_halt": "", "progress_error_px": np.nan,
         }
         shapes = {"x_true": (n_points,), "y_true": (n_points,), "depth_true": (n_points,), "position": (3,),
                   "orientation": (4,), "twist": (6,)}
-        sources = {"x_true": "features_true", "y_true": "features_true", "depth_true": "features_true",
+        sources = {"iteration_true": "features_true", "x_true": "features_true", "y_true": "features_true",
+                   "depth_true": "features_true",
                    "position": "pose", "orientation": "pose", "twist": "twist", "status_code": "status",
                    "law_status": "status", "status_error_px": "status", "progress_halt": "progress",
                    "progress_error_px": "progress"}

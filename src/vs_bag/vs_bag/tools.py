@@ -187,7 +187,7 @@ class _Recompute:
         f_true = intr.to_core(c["x_true"], c["y_true"])
         z_true = c["depth_true"]
         for i in range(n):
-            k = int(c["iteration"][i])
+            k = int(c["iteration_true"][i])  # the simulator's index (every row up to n has its features_true)
             if self.halt != Halt.RUNNING:
                 self.after_halt += 1
                 continue
