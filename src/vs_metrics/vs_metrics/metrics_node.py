@@ -259,7 +259,9 @@ class MetricsNode(Node):
             if rec.awaiting_control:
                 status = self._stamped["status"].get(rec.stamp)
                 twist = self._stamped["twist"].get(rec.stamp)
-                if status is None or twist is None:
+                # A STALE_INPUT stop carries the controller's clock, not this stamp: its status suffices.
+                stale = status is not None and status[0].code == ControllerStatus.STALE_INPUT
+                if status is None or (twist is None and not stale):
                     # At a fixed rate a controller may miss a measurement (best-effort input): once the
                     # next one is here, go on without this one's answer. In lockstep it always comes.
                     if rec.info.lockstep or self._measurement(rec, rec.metrics.iteration + 1) is None:
