@@ -46,8 +46,14 @@ IDL_SEPARATOR = "=" * 80 + "\n"
 _HEAD = struct.Struct("<BQ")  # record opcode, payload length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size
-PENDING_TOP_LEVEL_BYTES = 1 << 20
-"""Messages written outside chunks (unchunked MCAP) are gathered into batches of about this size."""
+RUN_BYTES = 1 << 20
+"""Chunks and messages written outside chunks are decoded in runs of about this size."""
+MAX_RECORD_BYTES = 1 << 28
+"""The largest record (a chunk, also uncompressed) read: a larger length in a file is damage, and
+memory stays bounded whatever a damaged length says."""
+
+DAMAGE = (McapError, struct.error, UnicodeDecodeError)
+"""What a damaged record raises while it is parsed."""
 
 _OTHER_FORMATS = {
     b"SQLite format 3\x00": "a rosbag2 SQLite3 bag (only MCAP storage is supported)",
@@ -289,7 +295,7 @@ class BagReader:
         for path in self.bag.files:
             try:
                 out.update(_summary_topics(path))
-            except (OSError, McapError, struct.error, UnicodeDecodeError):
+            except (OSError, *DAMAGE):
                 continue
         return out
 
@@ -316,7 +322,9 @@ class _FileReader:
         self.status = FileStatus(path, path.stat().st_size)
         bag_reader.files.append(self.status)
         self.message_compressed = bag_reader.bag.compression == "message"
-        self._pending = bytearray()
+        self._run: list[tuple[bytes, list[bytes] | None]] = []  # decompressed chunks with their message
+        self._loose = bytearray()  # index records, and runs of message records written outside chunks
+        self._run_bytes = 0
 
     # --- records ----------------------------------------------------------------------------------
 
@@ -345,13 +353,17 @@ class _FileReader:
             if len(head) < _HEAD.size:
                 raise _Truncated(pos, "ends without the MCAP footer" if not head else "ends inside a record header")
             op, length = _HEAD.unpack(head)
-            name = _opcode_name(op)
             if size is not None and length > size - pos - _HEAD.size:
-                raise _Truncated(pos, f"ends inside a {name} record ({size - pos - _HEAD.size} of its {length} bytes present)")
+                raise _Truncated(pos, f"ends inside a {_opcode_name(op)} record ({size - pos - _HEAD.size} of its "
+                                      f"{length} bytes present)")
             if op in wanted:
+                if length > MAX_RECORD_BYTES:
+                    raise McapError(f"a {_opcode_name(op)} record of {length} bytes declared, more than the "
+                                    f"{MAX_RECORD_BYTES} this reader takes")
                 payload = _read_exact(stream, length)
                 if len(payload) < length:
-                    raise _Truncated(pos, f"ends inside a {name} record ({len(payload)} of its {length} bytes present)")
+                    raise _Truncated(pos, f"ends inside a {_opcode_name(op)} record ({len(payload)} of its {length} "
+                                          "bytes present)")
             else:
                 payload = b""
                 _skip(stream, length)
@@ -367,59 +379,87 @@ class _FileReader:
                 return
 
     def chunks(self) -> Iterator[list[Batch]]:
-        """The batches of each chunk (and of each run of messages written outside chunks).
+        """The batches of each run of chunks (and of messages written outside chunks).
 
-        A chunk is decoded once the message index records that follow it are read: they give the
-        offset of every message in the chunk, so the records need not be walked one by one."""
+        A chunk is taken once the message index records that follow it are read: they give the
+        offset of every message in the chunk, so the records need not be walked one by one. Small
+        chunks (a recorder that flushes every few measurements) are decoded together, in runs of
+        about ``RUN_BYTES``."""
         fh, stream, size = self._open()
         chunk: bytes | None = None
         index: list[bytes] = []
+        cut: _Truncated | None = None
+        damage: Exception | None = None
         try:
-            for op, payload in self._records(stream, size):
-                if op == Opcode.MESSAGE_INDEX:
-                    index.append(payload)
-                    continue
+            try:
+                for op, payload in self._records(stream, size):
+                    if op == Opcode.MESSAGE_INDEX:
+                        index.append(payload)
+                        continue
+                    if chunk is not None:
+                        self._chunk(chunk, index)
+                        chunk, index = None, []
+                    if self._run_bytes >= RUN_BYTES:
+                        yield from self._drain()
+                    if op == Opcode.CHUNK:
+                        self._close_loose()
+                        chunk = payload
+                    elif op == Opcode.MESSAGE:
+                        self._loose += _HEAD.pack(op, len(payload)) + payload
+                        self._run_bytes += _HEAD.size + len(payload)
+                    elif op == Opcode.SCHEMA:
+                        self._schema(payload)
+                    elif op == Opcode.CHANNEL:
+                        self._channel(payload)
                 if chunk is not None:
-                    yield from self._chunk(chunk, index)
-                    chunk, index = None, []
-                if op == Opcode.CHUNK:
-                    yield from self._flush_pending()
-                    chunk = payload
-                elif op == Opcode.MESSAGE:
-                    self._pending += _HEAD.pack(op, len(payload)) + payload
-                    if len(self._pending) >= PENDING_TOP_LEVEL_BYTES:
-                        yield from self._flush_pending()
-                elif op == Opcode.SCHEMA:
-                    self._schema(payload)
-                elif op == Opcode.CHANNEL:
-                    self._channel(payload)
-            if chunk is not None:
-                yield from self._chunk(chunk, index)
-            yield from self._flush_pending()
-        except _Truncated as exc:
-            if chunk is not None:  # complete, only (some of) its index is missing
-                yield from self._chunk(chunk, index)
-            yield from self._flush_pending()
-            st = self.status
-            st.problem = (f"cut short: {exc.what}; read up to byte {st.intact_bytes} of {st.size} "
-                          f"({st.chunks} intact chunk(s), {st.messages} messages); no summary")
-        except (McapError, struct.error, UnicodeDecodeError) as exc:
-            yield from self._flush_pending()
-            self.status.problem = f"corrupt after byte {self.status.intact_bytes}: {exc}"
+                    self._chunk(chunk, index)
+            except _Truncated as exc:
+                cut = exc
+                if chunk is not None:  # complete, only (some of) its index is missing
+                    self._chunk(chunk, index)
+            yield from self._drain()
+        except DAMAGE as exc:
+            damage = exc
+            try:  # the intact chunks before the damage
+                yield from self._drain()
+            except DAMAGE:
+                pass
         except OSError as exc:
             raise BagError(self.path, f"cannot read: {exc.strerror or exc}") from None
         finally:
             fh.close()
+        st = self.status
+        read = f"{st.chunks} intact chunk(s), {st.messages} messages"
+        if damage is not None:
+            st.complete = False
+            st.problem = (f"damaged after byte {st.intact_bytes} of {st.size}: {str(damage) or type(damage).__name__}; "
+                          f"read up to there ({read})")
+        elif cut is not None:
+            st.problem = f"cut short: {cut.what}; read up to byte {st.intact_bytes} of {st.size} ({read}); no summary"
 
-    def _flush_pending(self) -> Iterator[list[Batch]]:
-        if self._pending:
-            data, self._pending = bytes(self._pending), bytearray()
-            yield from self._messages(data)
+    # --- runs of chunks ---------------------------------------------------------------------------
 
-    # --- chunks -----------------------------------------------------------------------------------
+    def _close_loose(self) -> None:
+        """Messages written outside chunks so far become a segment of the run."""
+        if self._loose:
+            self._run.append((bytes(self._loose), None))
+            self._loose = bytearray()
 
-    def _chunk(self, payload: bytes, index: list[bytes]) -> Iterator[list[Batch]]:
+    def _drain(self) -> Iterator[list[Batch]]:
+        """The batches of the run gathered so far, its segments decoded as one buffer."""
+        self._close_loose()
+        run, self._run, self._run_bytes = self._run, [], 0
+        if not run:
+            return
+        data = run[0][0] if len(run) == 1 else b"".join(d for d, _ in run)
+        yield from self._messages(data, _locate(run, np.frombuffer(data, dtype=np.uint8)))
+
+    def _chunk(self, payload: bytes, index: list[bytes]) -> None:
+        """A complete chunk record (and its message index records) joins the run."""
         chunk = Chunk.read(ReadDataStream(io.BytesIO(payload)))
+        if chunk.uncompressed_size > MAX_RECORD_BYTES:
+            raise McapError(f"a chunk of {chunk.uncompressed_size} bytes (uncompressed) declared, more than the "
+                            f"{MAX_RECORD_BYTES} this reader takes")
         data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
         if len(data) != chunk.uncompressed_size:
             raise McapError(f"chunk of {len(data)} bytes, {chunk.uncompressed_size} declared")
@@ -427,16 +467,16 @@ class _FileReader:
             raise McapError("chunk CRC mismatch")
         self.status.chunks += 1
         self.r.bytes_read += len(payload)
-        yield from self._messages(data, index)
+        self._run.append((data, index))
+        self._run_bytes += len(data)
 
-    def _messages(self, data: bytes, index: list[bytes] = ()) -> Iterator[list[Batch]]:
-        """The batches of the selected topics in ``data`` (a chunk's records).
+    def _messages(self, data: bytes, located: tuple[np.ndarray, ...]) -> Iterator[list[Batch]]:
+        """The batches of the selected topics in ``data`` (records of chunks and top-level messages).
 
-        Messages listed by the chunk's message ``index`` records are located with numpy; whatever
-        the index does not cover (schema and channel records, messages of an index cut off) is
-        walked record by record."""
-        raw = np.frombuffer(data, dtype=np.uint8)
-        offsets, cid_arr, len_arr, time_arr = _indexed(raw, index)
+        ``located``: offsets, channel ids, record lengths and log times of the messages that the
+        chunks' message index records list (``_locate``); whatever they do not cover (schema and
+        channel records, messages of an index cut off) is walked record by record."""
+        offsets, cid_arr, len_arr, time_arr = located
         start_arr = offsets + _HEAD.size + _MESSAGE_HEAD_SIZE
         len_arr = len_arr - _MESSAGE_HEAD_SIZE
         ends = start_arr + len_arr
@@ -649,40 +689,51 @@ def _summary_topics(path: Path) -> dict[str, str]:
     return topics
 
 
-def _indexed(raw: np.ndarray, index: list[bytes]) -> tuple[np.ndarray, ...]:
-    """Offsets (sorted), channel ids, record lengths and log times of the message records that a
-    chunk's message index records list and that really are there (empty when the index is absent
-    or does not match the chunk)."""
-    none = tuple(np.zeros(0, dtype=np.int64) for _ in range(4))
-    if not index:
-        return none
-    offs, cids, times = [], [], []
-    for payload in index:
-        if len(payload) < 6:
-            return none
-        cid, n_bytes = struct.unpack_from("<HI", payload, 0)
-        if n_bytes % 16 or 6 + n_bytes > len(payload):
-            return none
-        entries = np.frombuffer(payload, dtype="<u8", count=n_bytes // 8, offset=6).reshape(-1, 2)
-        times.append(entries[:, 0].astype(np.int64))
-        offs.append(entries[:, 1].astype(np.int64))
-        cids.append(np.full(entries.shape[0], cid, dtype=np.int64))
-    offsets = np.concatenate(offs)
-    order = np.argsort(offsets, kind="stable")
-    offsets, cid_arr, time_arr = offsets[order], np.concatenate(cids)[order], np.concatenate(times)[order]
-    size = raw.size
-    if offsets.size == 0:
-        return none
+_NOT_LOCATED = tuple(np.zeros(0, dtype=np.int64) for _ in range(4))
+
+
+def _locate(run: list[tuple[bytes, list[bytes] | None]], raw: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Offsets in ``raw`` (the run's segments one after the other; sorted), channel ids, record
+    lengths and log times of the message records that the chunks' message index records list and
+    that really are there; empty when an index does not match its chunk (the run is walked then)."""
+    offs, times, cids, counts, bases, sizes = [], [], [], [], [], []
+    base = 0
+    for data, index in run:
+        for payload in index or ():
+            if len(payload) < 6:
+                return _NOT_LOCATED
+            cid, n_bytes = struct.unpack_from("<HI", payload, 0)
+            if n_bytes % 16 or 6 + n_bytes > len(payload):
+                return _NOT_LOCATED
+            entries = np.frombuffer(payload, dtype="<u8", count=n_bytes // 8, offset=6)
+            times.append(entries[0::2])
+            offs.append(entries[1::2])
+            cids.append(cid)
+            counts.append(n_bytes // 16)
+            bases.append(base)
+            sizes.append(len(data))
+        base += len(data)
+    if not offs or not sum(counts):
+        return _NOT_LOCATED
     head = _HEAD.size + _MESSAGE_HEAD_SIZE
-    if offsets[0] < 0 or offsets[-1] + head > size:
-        return none
-    lengths = _gather(raw, offsets + 1, "<u8").astype(np.int64)
-    ends = offsets + _HEAD.size + lengths
-    ok = ((raw[offsets] == Opcode.MESSAGE) & (lengths >= _MESSAGE_HEAD_SIZE) & (ends <= size)
+    relative = np.concatenate(offs).astype(np.int64)  # beyond 2**63: negative
+    if ((relative < 0) | (relative > np.repeat(np.array(sizes, np.int64) - head, counts))).any():
+        return _NOT_LOCATED  # not inside its own chunk
+    offsets = relative + np.repeat(np.array(bases, np.int64), counts)
+    order = np.argsort(offsets, kind="stable")
+    offsets = offsets[order]
+    cid_arr = np.repeat(np.array(cids, np.int64), counts)[order]
+    time_arr = np.concatenate(times).astype(np.int64)[order]
+    lengths = _gather(raw, offsets + 1, "<u8")
+    ok = ((raw[offsets] == Opcode.MESSAGE) & (lengths >= _MESSAGE_HEAD_SIZE)
+          & (lengths <= (raw.size - _HEAD.size - offsets).astype(np.uint64))
           & (_gather(raw, offsets + _HEAD.size, "<u2").astype(np.int64) == cid_arr))
-    ok[:-1] &= ends[:-1] <= offsets[1:]
     if not ok.all():
-        return none
+        return _NOT_LOCATED
+    lengths = lengths.astype(np.int64)
+    ends = offsets + _HEAD.size + lengths
+    if (ends[:-1] > offsets[1:]).any():
+        return _NOT_LOCATED
     return offsets, cid_arr, lengths, time_arr
 
 
