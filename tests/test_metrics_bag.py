@@ -331,3 +331,44 @@ def test_an_abort_before_goal_and_camera_info_still_leaves_the_episodes_bag(cont
     assert sorted(bag) == ["/episode", "/episode_result"]
     assert bag["/episode"][0][0] == bag["/episode_result"][0][0] == 7_000_000_000
     assert replay.recorded_result(bag)["halt_reason"] == "no_features"
+
+
+# --- a bag that cannot be written -------------------------------------------------------------------
+
+@pytest.mark.parametrize("where", ["under a regular file", "a regular file", "in /proc", "empty"])
+def test_a_bag_dir_that_cannot_hold_bags_is_refused_at_start_up(context, tmp_path, where):
+    """record on and a bag_dir that cannot be created or written: the node does not start, and says
+    which parameter and path; with record off the same bag_dir is not looked at."""
+    from vs_graph.params import ParameterError
+
+    (tmp_path / "file").write_text("not a directory")
+    bag_dir = {"under a regular file": str(tmp_path / "file" / "bags"), "a regular file": str(tmp_path / "file"),
+               "in /proc": "/proc/vs_metrics_bags", "empty": ""}[where]
+    with pytest.raises(ParameterError) as refused:
+        MetricsNode(context=context, parameter_overrides=[Parameter("bag_dir", value=bag_dir)])
+    message = str(refused.value)
+    assert message.startswith(f"parameter 'bag_dir' = {bag_dir!r} ") and "\n" not in message, message
+    node = MetricsNode(context=context, parameter_overrides=[Parameter("bag_dir", value=bag_dir),
+                                                             Parameter("record", value=False)])
+    node.destroy_node()
+
+
+def test_an_episode_whose_bag_cannot_be_written_ends_the_node(context, tmp_path):
+    """A regular file where the episode's bag goes: recording that cannot happen ends the metrics node
+    with the episode, the path and the problem (run_node makes that exit 2), instead of an episode run
+    without its bag."""
+    from vs_graph.params import ParameterError
+
+    bag_dir = tmp_path / "bags"
+    bag_dir.mkdir()
+    blocker = bag_dir / bag_name("ibvs", "t1", 30.0, 0.0, "true", 0)
+    blocker.write_text("someone else's file")
+    g = Graph(context, bag_dir, "ibvs")
+    try:
+        with pytest.raises(ParameterError) as ended:
+            g.run(episode=4, method="ibvs", task="t1", value=30.0, noise_px=0.0, depth_mode="true", trial=0,
+                  base_seed=0, seed=0, max_iterations=300)
+    finally:
+        g.close()
+    assert f"cannot record episode 4: {blocker} exists and is not a bag" in str(ended.value)
+    assert blocker.read_text() == "someone else's file"

@@ -42,12 +42,14 @@ def bag_name(method: str, task: str, value: float, noise_px: float, depth_mode: 
     return re.sub(r"[^A-Za-z0-9._+-]", "-", name)
 
 
-def bag_dir_problem(path: Path) -> str | None:
+def bag_dir_problem(path: str) -> str | None:
     """None when bags can be written in directory ``path`` (created if missing), else what stops it."""
-    if not str(path):
+    if not path:
         return "is empty: name the directory of the bags"
+    if Path(path).exists() and not Path(path).is_dir():
+        return "cannot hold bags: it exists and is not a directory"
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        Path(path).mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):
             pass
     except OSError as exc:

@@ -6,6 +6,13 @@ engine's code), publishes its verdict on ``episode_progress`` (the simulator sto
 in lockstep it also waits for it), then takes the controller's twist and status for that measurement:
 a law failure halts there. At a halt it publishes the EpisodeResult and closes the episode's bag.
 
+With ``record`` on, a ``bag_dir`` it cannot create or write in is refused at start-up, and an episode
+whose bag cannot be opened or written (a path of that name that is no bag, a full disk) ends the node:
+one line naming the parameter, the episode and the problem, exit code 2 (``vs_graph.runtime.run_node``;
+the graph engine reports the node's death and its log). The bag is flushed every
+``vs_metrics.bag.MEASUREMENTS_PER_CHUNK`` measurements, so a node killed mid-episode leaves a bag that
+reads up to then.
+
 The bag holds, in stamp order: the episode's EpisodeInfo, goal_features and camera_info (stamped with
 measurement 0), then for every measurement k = 0..K its /clock, features, features_true, camera_pose
 and episode_progress, and the controller's cmd_twist and status of k for k < K (and of K when the law
@@ -32,10 +39,10 @@ from vs_interfaces.srv import AbortEpisode
 from vs_core.halt import Halt
 from vs_graph import cdr, contract, wire
 from vs_graph.convert import Intrinsics, halt_criteria, matrix_from_quaternion, point_arrays, stamp_ns, to_stamp
-from vs_graph.params import declare, load_spec
+from vs_graph.params import ParameterError, declare, load_spec
 from vs_graph.runtime import run_node
 
-from vs_metrics.bag import EpisodeBag, bag_name, ros_type_name
+from vs_metrics.bag import EpisodeBag, bag_dir_problem, bag_name, ros_type_name
 from vs_metrics.episode import EpisodeMetrics
 
 SPECS = load_spec("vs_metrics", "parameters.yaml")
@@ -71,6 +78,8 @@ class MetricsNode(Node):
         self.undecodable = 0
         """Messages ignored because they did not decode."""
         self.bag_dir = Path(cfg["bag_dir"])
+        if cfg["record"] and (problem := bag_dir_problem(cfg["bag_dir"])):
+            raise ParameterError(f"parameter 'bag_dir' = {cfg['bag_dir']!r} {problem}")
         self.results: list[EpisodeResult] = []
         """Every EpisodeResult this node published, in order."""
         self._record: Record | None = None
@@ -247,16 +256,17 @@ class MetricsNode(Node):
         rec.metrics = EpisodeMetrics(halt_criteria(rec.info), f_star)
         if self.cfg["record"]:
             i = rec.info
+            path = self.bag_dir / bag_name(i.method, i.task, i.value, i.noise_px, i.depth_mode, i.trial)
             try:
-                rec.bag = EpisodeBag(self.bag_dir / bag_name(i.method, i.task, i.value, i.noise_px, i.depth_mode, i.trial))
+                rec.bag = EpisodeBag(path)
             except OSError as exc:
-                self.get_logger().error(f"episode {i.episode}: not recorded: {exc}")
-                return
+                self._cannot_record(rec, exc)
             stamp0 = stamp_ns(i.header.stamp)
             self._write(rec, "episode", stamp0, serialize_message(i))
             for kind in ("goal", "camera_info"):
                 if kind in self._latched:
                     self._write(rec, kind, stamp0, self._latched[kind])
+            self._record_io(rec, rec.bag.flush)
 
     def _publish_progress(self, rec: Record, halt: Halt) -> bytes:
         data = wire.encode_progress(rec.stamp, rec.info.episode, max(rec.metrics.iteration, 0),
@@ -273,10 +283,23 @@ class MetricsNode(Node):
             entry = self._stamped[kind].pop(rec.stamp, None)
             if entry is not None:
                 self._write(rec, kind, rec.stamp, entry[1])
+        if rec.bag is not None:
+            self._record_io(rec, rec.bag.end_measurement)
 
     def _write(self, rec: Record, kind: str, stamp: int, data: bytes) -> None:
         if rec.bag is not None:
-            rec.bag.write(self._topic[kind], TYPE_NAMES[kind], stamp, data)
+            self._record_io(rec, rec.bag.write, self._topic[kind], TYPE_NAMES[kind], stamp, data)
+
+    def _record_io(self, rec: Record, operation, *args) -> None:
+        try:
+            operation(*args)
+        except OSError as exc:
+            self._cannot_record(rec, exc)
+
+    def _cannot_record(self, rec: Record, exc: OSError) -> None:
+        """Recording was asked for and cannot happen: the node ends (exit 2, one line naming the bag)."""
+        raise ParameterError(f"parameter 'bag_dir' = {str(self.bag_dir)!r}: cannot record episode {rec.info.episode}: "
+                             f"{exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else "")) from None
 
     def _finish(self, rec: Record) -> None:
         i = rec.info
@@ -297,7 +320,7 @@ class MetricsNode(Node):
 
     def _close_bag(self, rec: Record) -> None:
         if rec.bag is not None:
-            rec.bag.close()
+            self._record_io(rec, rec.bag.close)
 
     def _pending(self, rec: Record) -> str:
         """What the episode waits for (for the log of an aborted episode)."""
@@ -336,8 +359,12 @@ class MetricsNode(Node):
 
     def close(self) -> None:
         """Close the bag of an unfinished episode (shutdown): readable, without a result."""
-        if self._record is not None and not self._record.done:
-            self._close_bag(self._record)
+        rec = self._record
+        if rec is not None and not rec.done and rec.bag is not None:
+            try:
+                rec.bag.close()
+            except OSError as exc:
+                self.get_logger().error(f"episode {rec.info.episode}: its bag {rec.bag.path} did not close: {exc}")
 
 
 def _bound(table: dict) -> None:

@@ -130,9 +130,22 @@ class NodeProcess:
         return self.proc is not None and self.proc.poll() is None
 
     def describe(self) -> str:
+        """Role, executable, pid and state; for a node that exited with an error, the last line of its log
+        (a node names what stopped it there, e.g. a parameter it refused)."""
         code = None if self.proc is None else self.proc.poll()
         state = "running" if code is None else (f"killed by signal {-code}" if code < 0 else f"exited with code {code}")
+        if code is not None and code > 0 and (last := self.last_log_line()):
+            state += f" ({last})"
         return f"{self.role} ({Path(self.argv[0]).name}, pid {self.pid}) {state}; log: {self.log_path}"
+
+    def last_log_line(self, tail_bytes: int = 4096) -> str:
+        try:
+            with self.log_path.open("rb") as log:
+                log.seek(max(0, log.seek(0, os.SEEK_END) - tail_bytes))
+                lines = log.read().decode(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return lines[-1].strip() if lines else ""
 
     def signal(self, sig: int) -> None:
         """Send ``sig`` to the node's process group (nothing when it has exited)."""
