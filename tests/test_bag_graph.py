@@ -4,15 +4,14 @@ and metrics node, each in its own process; the metrics node records one bag per 
 The episodes are recorded once per session. Every subcommand runs as the installed ``vs-bag``;
 metrics recomputed from a bag equal the result the graph reported live; replaying an unchanged
 controller gives zero deviation, a changed gain a non-zero one; a recorder killed with SIGKILL
-mid-episode leaves a bag that is read up to its last intact chunk.
+mid-episode leaves a bag that reads up to its last few measurements (exit 4: read in part).
 """
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -152,51 +151,63 @@ def test_replay_an_unchanged_controller_exactly_and_a_changed_gain_not(recorded,
     assert bad.returncode == 2 and "not a controller parameter" in bad.stderr
 
 
-def test_a_recorder_killed_mid_episode(tmp_path, ros_domain_id):
-    """SIGKILL the metrics node (the recorder) once its bag holds one chunk: vs-bag reads that chunk,
-    says what is missing, metrics exits 1, and no command shows a traceback. The recovered
-    measurements are the batch engine's (the graph reproduces it bit for bit at 32 Hz), and the
-    controller replays them exactly."""
+KILL_AT = 300
+"""The measurement at whose progress message the recorder is killed."""
+
+
+def test_a_killed_recorder_leaves_a_bag_that_reads_to_its_last_measurements(recorded, tmp_path):
+    """SIGKILL the metrics node (the recorder) when its progress message of measurement KILL_AT is
+    seen: its bag (no footer, no summary, no metadata.yaml) reads up to at most MEASUREMENTS_PER_CHUNK
+    measurements before that one. vs-bag says what is missing and exits 4 (a bag read in part), in a
+    sweep directory too, where the other bags read in full; no command shows a traceback. The
+    recovered measurements are the batch engine's (the graph reproduces it bit for bit at 32 Hz), and
+    the controller replays them exactly."""
+    from test_graph_engine import ProgressWatch
+    from vs_metrics.bag import MEASUREMENTS_PER_CHUNK
+
     bags = tmp_path / "bags"
     ep = Episode("pcsh", "t1", 90.0, 0.5, "true", 0)
-    criteria = HaltCriteria(success_px=1e-6, steady_px=1e-12, max_iterations=4000)  # runs past one chunk
-    killed = threading.Event()
+    criteria = HaltCriteria(success_px=1e-6, steady_px=1e-12, max_iterations=4000)  # runs past KILL_AT
+    procs = {}
+    seen = []
 
     def on_event(worker, event, details):
-        if event != "started":
-            return
-        metrics = details["processes"]["metrics"]
+        if event == "started":
+            procs.update(details["processes"])
 
-        def watch():  # a watchdog on the bag's size, not a sequencing sleep: kill at the first chunk
-            deadline = time.monotonic() + 120
-            while time.monotonic() < deadline and metrics.alive:
-                files = list(bags.glob("*/*.mcap"))
-                if files and files[0].stat().st_size > 1 << 20:
-                    os.killpg(metrics.pid, signal.SIGKILL)
-                    killed.set()
-                    return
-                time.sleep(0.02)
+    def on_progress(msg):
+        if msg.iteration >= KILL_AT and not seen:
+            seen.append(msg.iteration)
+            os.killpg(procs["metrics"].pid, signal.SIGKILL)
 
-        threading.Thread(target=watch, daemon=True).start()
-
-    rows = graph.run_episodes([ep], 0, criteria=criteria, options=graph.GraphOptions(
-        rate_hz=RATE, bag_dir=bags, log_dir=tmp_path / "logs", max_deaths=1, on_event=on_event), log=lambda s: None)
-    assert killed.is_set() and rows[0]["halt_reason"] == "node_died"
+    domains, locks = graph.claim_domains(1)
+    watch = ProgressWatch(domains[0], on_progress)
+    try:
+        rows = graph.run_episodes([ep], 0, criteria=criteria, options=graph.GraphOptions(
+            rate_hz=RATE, bag_dir=bags, log_dir=tmp_path / "logs", max_deaths=1, domains=domains, on_event=on_event),
+            log=lambda s: None)
+    finally:
+        watch.close()
+        for fh in locks:
+            fh.close()
+    assert seen and rows[0]["halt_reason"] == "node_died"
     (path,) = bags.iterdir()
     assert not (path / "metadata.yaml").exists()
 
     info = run_vs_bag("info", "--json", path)
-    assert info.returncode == 0, info.stderr
+    assert info.returncode == 4, info.stderr
+    assert f"vs-bag info: incomplete: {path / (path.name + '.mcap')}: cut short" in info.stderr
     (d,) = json.loads(info.stdout)
     (e,) = d["episodes"]
-    assert not d["complete"] and e["halt_reason"] is None and 900 < e["measurements"] < 4000
+    assert not d["complete"] and e["halt_reason"] is None
+    assert seen[0] - MEASUREMENTS_PER_CHUNK < e["measurements"] < criteria.max_iterations, (seen, e)
     assert any("cut short" in p for p in d["problems"]) and any("no metadata.yaml" in p for p in d["problems"])
     assert any("no episode_result" in p for p in d["problems"])
     text = run_vs_bag("info", path)
     assert "INCOMPLETE" in text.stdout and "missing:" in text.stdout
 
     metrics = run_vs_bag("metrics", path)  # the criteria come with the episode (EpisodeInfo)
-    assert metrics.returncode == 1
+    assert metrics.returncode == 4
     assert f"still running at iteration {e['last_iteration'] - 1}" in metrics.stdout or \
         f"still running at iteration {e['last_iteration']}" in metrics.stdout
     assert "no episode_result recorded" in metrics.stdout and "cut short" in metrics.stderr
@@ -204,12 +215,25 @@ def test_a_recorder_killed_mid_episode(tmp_path, ros_domain_id):
     out = tmp_path / "steps.parquet"
     export = run_vs_bag("export", path, "--out", out)
     plot = run_vs_bag("plot", path, "--out", tmp_path / "figs")
-    assert export.returncode == 0 and plot.returncode == 0
+    assert export.returncode == 4 and plot.returncode == 4 and "cut short" in export.stderr + plot.stderr
     replay = run_vs_bag("replay", "--json", path)  # what was recovered replays exactly
-    assert replay.returncode == 0 and "cut short" in replay.stderr
+    assert replay.returncode == 4 and "cut short" in replay.stderr
     (r,) = json.loads(replay.stdout)
     assert r["compared"] >= e["measurements"] - 1 and r["max_deviation"] == 0.0
-    for proc in (info, text, metrics, export, plot, replay):
+
+    sweep = tmp_path / "sweep"  # the killed episode's bag among complete ones
+    sweep.mkdir()
+    path.rename(sweep / path.name)
+    for other in EPISODES[:2]:
+        shutil.copytree(bag_of(recorded[0], other), sweep / bag_of(recorded[0], other).name)
+    swept = run_vs_bag("info", "--json", sweep)
+    assert swept.returncode == 4
+    docs = {Path(doc["bag"]).name: doc for doc in json.loads(swept.stdout)}
+    assert len(docs) == 3 and not docs[path.name]["complete"]
+    assert all(doc["complete"] for name, doc in docs.items() if name != path.name)
+    assert {line.split(": ")[2] for line in swept.stderr.splitlines()} == {str(sweep / path.name / (path.name + ".mcap")),
+                                                                        str(sweep / path.name)}
+    for proc in (info, text, metrics, export, plot, replay, swept):
         assert "Traceback" not in proc.stdout + proc.stderr
 
     import pandas as pd

@@ -167,7 +167,8 @@ def messages_per_chunk(path: Path) -> list[int]:
 
 def test_a_file_cut_short_is_read_up_to_its_last_intact_chunk(tmp_path, capsys):
     """Cut inside a chunk, inside the message indexes, inside the header: every message of the intact
-    chunks is read (and nothing of a partial one), the problem is named, metrics exits 1."""
+    chunks is read (and nothing of a partial one), the problem is named on stderr, and the commands
+    exit 4 (a bag read only in part)."""
     src = tmp_path / "src"
     write_stream(src, episodes=2, steps=2500)
     mcap = next(src.glob("*.mcap"))
@@ -198,13 +199,14 @@ def test_a_file_cut_short_is_read_up_to_its_last_intact_chunk(tmp_path, capsys):
             assert code == 2 and "nothing to read" in err and "cut short" in err, what
             continue
         code, out, err = cli(capsys, "info", bag)
-        assert code == 0 and "INCOMPLETE" in out and "cut short" in out, (what, err)
+        assert code == 4 and "INCOMPLETE" in out and "cut short" in out, (what, err)
+        assert f"vs-bag info: incomplete: {bag / mcap.name}: cut short" in err, err
         code, out, err = cli(capsys, "metrics", bag)
-        assert code == 1 and "cut short" in err, what
+        assert code == 4 and "cut short" in err, what
         if what == "inside chunk 3":  # episode 1 begins in chunk 3: its result is lost
             assert "no episode_result recorded (the bag was cut short" in out
     proc = run_vs_bag("metrics", tmp_path / "inside_chunk_3")
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr + proc.stdout
+    assert proc.returncode == 4 and "Traceback" not in proc.stderr + proc.stdout
     assert "cut short: ends inside a chunk record" in proc.stderr
 
 

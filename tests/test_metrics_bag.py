@@ -347,7 +347,7 @@ def test_a_bag_dir_that_cannot_hold_bags_is_refused_at_start_up(context, tmp_pat
     with pytest.raises(ParameterError) as refused:
         MetricsNode(context=context, parameter_overrides=[Parameter("bag_dir", value=bag_dir)])
     message = str(refused.value)
-    assert message.startswith(f"parameter 'bag_dir' = {bag_dir!r} ") and "\n" not in message, message
+    assert message.startswith(f"parameter 'bag_dir' = {bag_dir!r}: ") and "\n" not in message, message
     node = MetricsNode(context=context, parameter_overrides=[Parameter("bag_dir", value=bag_dir),
                                                              Parameter("record", value=False)])
     node.destroy_node()

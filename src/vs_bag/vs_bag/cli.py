@@ -5,10 +5,11 @@ BAG is a rosbag2 directory (metadata.yaml and .mcap), a bare .mcap file, or a di
 camera_info and cmd_twist only) read too; what needs the simulator's truth says so.
 
 Exit codes: 0 done; 1 a recomputed result or a replayed twist differs from the recording, or the
-recording is too incomplete to check (``metrics``, ``replay``); 2 bad input (not a bag, unknown
-message types, an empty bag, bad arguments): one line naming the file and the problem; 3 an
-internal error (one line; ``VS_BAG_DEBUG=1`` shows the traceback). A bag cut short is read up to
-its last intact chunk and what is missing is reported on stderr.
+recording is too incomplete to check (``metrics``, ``replay``); 2 bad input (an argument, a path
+that is not a bag or cannot be written, unknown message types, a bag with nothing to read): one
+line naming it and the problem; 3 an internal error (one line; ``VS_BAG_DEBUG=1`` shows the
+traceback); 4 a bag cut short or damaged: read up to where it stops, the rest of it named on stderr.
+When several apply: 2, else 4, else 1. The other bags of a directory of bags are read in any case.
 """
 
 from __future__ import annotations
@@ -22,12 +23,17 @@ from pathlib import Path
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+from vs_graph.paths import directory_problem, os_error, output_file_problem  # noqa: E402
+
 CRITERIA = {"max_iterations": (int, "iterations"), "success_px": (float, "px"), "steady_iterations": (int, "iterations"),
             "steady_px": (float, "px"), "retreat_m": (float, "m"), "fov_px": (float, "px")}
 """The halt criteria (vs_core.halt.HaltCriteria fields) ``metrics`` takes as options."""
 EXIT_DIFFERS = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERNAL = 3
+EXIT_INCOMPLETE = 4
+PRECEDENCE = (EXIT_BAD_INPUT, EXIT_INCOMPLETE, EXIT_DIFFERS)
+"""Which exit code wins when several apply."""
 
 
 class _Run:
@@ -35,17 +41,30 @@ class _Run:
 
     def __init__(self, command: str):
         self.command = command
-        self.code = 0
+        self.outcomes: set[int] = set()
+
+    @property
+    def code(self) -> int:
+        return next((c for c in PRECEDENCE if c in self.outcomes), 0)
 
     def error(self, text: str) -> None:
         print(f"vs-bag {self.command}: error: {text}", file=sys.stderr)
-        self.code = max(self.code, EXIT_BAD_INPUT)
+        self.outcomes.add(EXIT_BAD_INPUT)
 
     def warn(self, text: str) -> None:
         print(f"vs-bag {self.command}: missing: {text}", file=sys.stderr)
 
+    def read_from(self, stream) -> None:
+        """After a bag was read: its problems on stderr, and exit 4 when it was cut short or damaged."""
+        from vs_bag.tools import describe_problems, incompleteness
+
+        for p in describe_problems(stream):
+            self.warn(p)
+        if incompleteness(stream):
+            self.outcomes.add(EXIT_INCOMPLETE)
+
     def differs(self) -> None:
-        self.code = max(self.code, EXIT_DIFFERS)
+        self.outcomes.add(EXIT_DIFFERS)
 
 
 def _bags(paths: list[str], run: _Run):
@@ -76,6 +95,10 @@ def cmd_info(args) -> int:
             run.error(str(exc))
             continue
         docs.append(d)
+        for p in d["incomplete"]:
+            print(f"vs-bag info: incomplete: {p}", file=sys.stderr)
+        if d["incomplete"]:
+            run.outcomes.add(EXIT_INCOMPLETE)
         if not args.json:
             print(bagtools.format_info(d))
     if args.json:
@@ -90,21 +113,21 @@ def cmd_metrics(args) -> int:
 
     run = _Run("metrics")
     criteria = {name: getattr(args, name) for name in CRITERIA if getattr(args, name) is not None}
-    try:
-        HaltCriteria(**criteria)
-    except ValueError as exc:
-        run.error(str(exc))
-        return run.code
+    for name, value in criteria.items():
+        try:
+            HaltCriteria(**{name: value})
+        except ValueError as exc:
+            run.error(f"--{name.replace('_', '-')} {value}: {exc}")
+            return run.code
     docs = []
     n_ok = n_all = 0
     for bag in _bags(args.bag, run):
         try:
-            results, problems = bagtools.recompute(bag, criteria)
+            results, stream = bagtools.recompute(bag, criteria)
         except BagError as exc:
             run.error(str(exc))
             continue
-        for p in problems:
-            run.warn(p)
+        run.read_from(stream)
         if not args.json:
             print(f"{bag.path}:")
         for r in results:
@@ -139,10 +162,24 @@ def cmd_export(args) -> int:
     from vs_bag.steps import EpisodeStream, Steps
 
     run = _Run("export")
+    if not _output_ok(run, args.out, output_file_problem(args.out)):
+        return run.code
     bags = list(_bags(args.bag, run))
     if not bags:
         return run.code
-    writer = bagtools.TableWriter(Path(args.out))
+    try:
+        return _export(run, bags, args.out)
+    except OSError as exc:
+        run.error(f"--out {args.out}: {os_error(exc)}")
+        return run.code
+
+
+def _export(run: "_Run", bags: list, out: str) -> int:
+    from vs_bag import tools as bagtools
+    from vs_bag.read import BagError
+    from vs_bag.steps import EpisodeStream, Steps
+
+    writer = bagtools.TableWriter(Path(out))
     n_points = 0
     good = []
     for bag in bags:
@@ -165,12 +202,18 @@ def cmd_export(args) -> int:
             except BagError as exc:
                 run.error(str(exc))
                 continue
-            for p in bagtools.describe_problems(stream):
-                run.warn(p)
+            run.read_from(stream)
     finally:
         writer.close()
-    print(f"{writer.rows} steps of {episodes} episodes from {len(good)} bag(s) -> {args.out}")
+    print(f"{writer.rows} steps of {episodes} episodes from {len(good)} bag(s) -> {out}")
     return run.code
+
+
+def _output_ok(run: "_Run", out: str, problem: str | None) -> bool:
+    """False (and the error) when ``--out`` cannot be written."""
+    if problem is not None:
+        run.error(f"--out {out}: {problem}")
+    return problem is None
 
 
 def cmd_plot(args) -> int:
@@ -178,6 +221,8 @@ def cmd_plot(args) -> int:
     from vs_bag.read import BagError
 
     run = _Run("plot")
+    if not _output_ok(run, args.out, directory_problem(args.out)):
+        return run.code
     total = 0
     for bag in _bags(args.bag, run):
         try:
@@ -185,10 +230,10 @@ def cmd_plot(args) -> int:
         except BagError as exc:
             run.error(str(exc))
             continue
-        from vs_bag.tools import describe_problems
-
-        for p in describe_problems(stream):
-            run.warn(p)
+        except OSError as exc:
+            run.error(f"--out {args.out}: {os_error(exc)}")
+            return run.code
+        run.read_from(stream)
         if args.episode is not None and not paths:
             run.error(f"{bag.path}: no episode {args.episode} in this bag")
         total += len(paths)
@@ -201,7 +246,6 @@ def cmd_plot(args) -> int:
 def cmd_replay(args) -> int:
     from vs_bag import replay as bagreplay
     from vs_bag.read import BagError
-    from vs_bag.tools import describe_problems
 
     run = _Run("replay")
     try:
@@ -216,8 +260,7 @@ def cmd_replay(args) -> int:
         except (BagError, ValueError) as exc:
             run.error(str(exc))
             continue
-        for p in describe_problems(stream):
-            run.warn(p)
+        run.read_from(stream)
         if not args.json:
             print(f"{bag.path}:")
         for comp in comps:

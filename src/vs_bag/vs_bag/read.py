@@ -19,9 +19,11 @@ Anything that is not a readable bag raises ``BagError``: one line naming the fil
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import os
+import stat
 import struct
 import zlib
 from collections.abc import Callable, Iterator
@@ -37,6 +39,7 @@ from mcap.records import Channel, Chunk, Schema
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
 from vs_graph.cdr import DecodeError, Program, Unsupported
+from vs_graph.paths import file_kind
 from vs_graph.typestore import project_typestore
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -105,71 +108,150 @@ class Bag:
         return out
 
 
+MAX_DEPTH = 32
+"""Directory levels below a BAG argument that are searched for bags."""
+MAX_METADATA_BYTES = 16 << 20
+"""The largest metadata.yaml read."""
+NO_BAGS = "no bags in this directory"
+
+
 def find_bags(path: Path | str, errors: list[BagError] | None = None) -> list[Bag]:
     """The bags at ``path``: a rosbag2 directory, a bare .mcap file or a directory holding bags
-    (searched recursively, in sorted order). BagError when there is none or ``path`` is no bag.
+    (searched recursively in sorted order, at most ``MAX_DEPTH`` levels). BagError when there is none
+    or ``path`` is no bag.
 
-    With ``errors``, a bad bag inside a directory of bags is appended there and skipped, so one
-    broken episode does not hide the others."""
+    Symbolic links are followed, and every directory and file is taken once (by device and inode):
+    a link back up the tree or to a bag found already adds nothing; real directories are searched
+    before linked ones, so a bag reached both ways is named by its real path. Only regular files are
+    opened: a FIFO, a device or a socket is refused by its type. With ``errors``, a bad bag inside a
+    directory of bags is appended there and skipped, so one broken episode does not hide the others."""
     path = Path(path)
-    if not path.exists():
-        raise BagError(path, "no such file or directory")
-    if path.is_file():
+    st = _stat(path)
+    if stat.S_ISREG(st.st_mode):
         if path.name == METADATA:
             return [_directory_bag(path.parent)]
         _check_magic(path)
         return [Bag(path, (path,), None)]
+    if not stat.S_ISDIR(st.st_mode):
+        raise BagError(path, f"{file_kind(st.st_mode)}, neither a bag file nor a directory")
+    return _search(path, st, 0, set(), errors)
+
+
+def _search(path: Path, st: os.stat_result, depth: int, seen: set, errors: list[BagError] | None) -> list[Bag]:
+    """The bags of directory ``path`` (``seen``: (device, inode) of what was taken already)."""
+    key = (st.st_dev, st.st_ino)
+    if key in seen:
+        return []
+    seen.add(key)
     bag = _directory_bag(path, strict=False)
     if bag is not None:
-        return [bag]
-    bags = []
-    for child in sorted(path.iterdir()):
-        if child.name.startswith("."):
-            continue
-        if child.is_dir():
-            try:
-                bags.extend(find_bags(child, errors))
-            except BagError as exc:
-                if exc.problem == "no bags in this directory":
-                    continue
-                if errors is None:
-                    raise
-                errors.append(exc)
-        elif child.suffix == ".mcap":
-            bags.append(Bag(child, (child,), None))
-    if not bags and not (errors and any(path in e.path.parents for e in errors)):
-        raise BagError(path, "no bags in this directory")
+        return [bag] if _take(seen, bag.files) else []
+    if depth >= MAX_DEPTH:
+        raise BagError(path, f"more than {MAX_DEPTH} directory levels below the argument: not searched")
+    try:
+        children = sorted(path.iterdir())
+    except OSError as exc:
+        raise BagError(path, f"cannot list the directory: {exc.strerror or exc}") from None
+    bags: list[Bag] = []
+    n_errors = len(errors or ())
+    for child in sorted((c for c in children if not c.name.startswith(".")), key=lambda c: c.is_symlink()):
+        try:
+            cst = _stat(child)
+            if stat.S_ISDIR(cst.st_mode):
+                try:
+                    bags.extend(_search(child, cst, depth + 1, seen, errors))
+                except BagError as exc:
+                    if exc.problem != NO_BAGS:
+                        raise
+            elif child.suffix == ".mcap":
+                if not stat.S_ISREG(cst.st_mode):
+                    raise BagError(child, f"{file_kind(cst.st_mode)}, not a bag file")
+                if _take(seen, [child]):
+                    bags.append(Bag(child, (child,), None))
+        except BagError as exc:
+            if errors is None:
+                raise
+            errors.append(exc)
+    if not bags and len(errors or ()) == n_errors:
+        raise BagError(path, NO_BAGS)
     return bags
+
+
+def _take(seen: set, files) -> bool:
+    """Marks ``files`` as taken; False when every one of them was taken already."""
+    keys = set()
+    for f in files:
+        st = f.stat()
+        keys.add((st.st_dev, st.st_ino))
+    if keys <= seen:
+        return False
+    seen |= keys
+    return True
+
+
+def _stat(path: Path) -> os.stat_result:
+    """``os.stat`` (links followed) or BagError naming what is wrong with the path."""
+    try:
+        return path.stat()
+    except OSError as exc:
+        problem = {errno.ENOENT: "no such file or directory", errno.ENOTDIR: "not a directory: a part of the path is a file",
+                   errno.ELOOP: "a loop of symbolic links", errno.EACCES: "permission denied"}.get(exc.errno)
+        if exc.errno == errno.ENOENT and path.is_symlink():
+            problem = f"a symbolic link to {os.readlink(path)}, which does not exist"
+        raise BagError(path, problem or f"cannot be read: {exc.strerror or exc}") from None
+
+
+def _regular(path: Path, what: str = "not a bag file") -> os.stat_result:
+    st = _stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        raise BagError(path, f"{file_kind(st.st_mode)}, {what}")
+    return st
 
 
 def _directory_bag(path: Path, strict: bool = True) -> Bag | None:
     """A rosbag2 directory (metadata.yaml, or .mcap files only: a recording cut short)."""
     meta_path = path / METADATA
-    mcaps = sorted(p for p in path.iterdir() if p.is_file() and (p.suffix == ".mcap" or p.name.endswith(".mcap.zstd")))
-    if not meta_path.exists():
-        if mcaps:
-            return Bag(path, tuple(mcaps), None, "file" if mcaps[0].name.endswith(".zstd") else "")
-        if strict:
-            raise BagError(path, f"no {METADATA} and no .mcap file: not a rosbag2 directory")
-        return None
+    try:
+        entries = sorted(path.iterdir())
+    except OSError as exc:
+        raise BagError(path, f"cannot list the directory: {exc.strerror or exc}") from None
+    mcaps = [p for p in entries if p.suffix == ".mcap" or p.name.endswith(".mcap.zstd")]
+    if meta_path not in entries:
+        if not mcaps:
+            if strict:
+                raise BagError(path, f"no {METADATA} and no .mcap file: not a rosbag2 directory")
+            return None
+        for f in mcaps:
+            _regular(f)
+        return Bag(path, tuple(mcaps), None, "file" if mcaps[0].name.endswith(".zstd") else "")
+    if _regular(meta_path, f"not a {METADATA} file").st_size > MAX_METADATA_BYTES:
+        raise BagError(meta_path, f"larger than {MAX_METADATA_BYTES} bytes: not a rosbag2 metadata file")
     try:
         raw = yaml.safe_load(meta_path.read_text())
         info = raw["rosbag2_bagfile_information"]
     except (yaml.YAMLError, KeyError, TypeError, UnicodeDecodeError) as exc:
         raise BagError(meta_path, f"not a rosbag2 metadata file ({type(exc).__name__})") from None
+    except OSError as exc:
+        raise BagError(meta_path, f"cannot be read: {exc.strerror or exc}") from None
+    if not isinstance(info, dict):
+        raise BagError(meta_path, "not a rosbag2 metadata file (no rosbag2_bagfile_information mapping)")
     storage = info.get("storage_identifier", "")
     if storage != "mcap":
         raise BagError(path, f"storage {storage!r}: only MCAP bags are supported")
-    mode = (info.get("compression_mode") or "").lower()
+    mode = str(info.get("compression_mode") or "").lower()
     if mode not in ("", "none", "file", "message"):
         raise BagError(path, f"unknown compression mode {mode!r}")
     if mode in ("file", "message") and (info.get("compression_format") or "zstd") != "zstd":
         raise BagError(path, f"compression format {info.get('compression_format')!r}: only zstd is supported")
     names = info.get("relative_file_paths") or [p.name for p in mcaps]
+    if not isinstance(names, list) or not all(isinstance(n, str) and n for n in names):
+        raise BagError(meta_path, "relative_file_paths is not a list of file names")
     files = tuple(path / n for n in names)
     missing = [f.name for f in files if not f.exists()]
     if missing:
         raise BagError(path, f"{METADATA} lists {', '.join(missing)}, which does not exist")
+    for f in files:
+        _regular(f)
     return Bag(path, files, info, "" if mode == "none" else mode)
 
 

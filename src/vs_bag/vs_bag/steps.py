@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from vs_interfaces.msg import ControllerStatus
 
-from vs_graph import contract
+from vs_graph import names
 from vs_graph.convert import Intrinsics
 from vs_bag.read import ALL, Bag, BagError, BagReader, Batch
 
@@ -42,18 +42,18 @@ RECENT = 4 * LAG
 _STAMP = frozenset({"header.stamp"})
 ROLES = {
     # role: (relative topic name, accepted types, fields to decode)
-    "episode": (contract.EPISODE, ("vs_interfaces/msg/EpisodeInfo",), ALL),
-    "features": (contract.FEATURES, (FEATURE_POINTS,), _STAMP | {"episode", "iteration", "u", "v", "depth"}),
-    "features_true": (contract.FEATURES_TRUE, (FEATURE_POINTS,), _STAMP | {"episode", "iteration", "u", "v", "depth"}),
-    "goal": (contract.GOAL_FEATURES, (FEATURE_POINTS,), frozenset({"u", "v", "depth"})),
-    "camera_info": (contract.CAMERA_INFO, ("sensor_msgs/msg/CameraInfo",), frozenset({"k"})),
-    "pose": (contract.CAMERA_POSE, ("geometry_msgs/msg/PoseStamped",), _STAMP | {"pose"}),
-    "twist": (contract.CMD_TWIST, ("geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist"),
+    "episode": (names.EPISODE, ("vs_interfaces/msg/EpisodeInfo",), ALL),
+    "features": (names.FEATURES, (FEATURE_POINTS,), _STAMP | {"episode", "iteration", "u", "v", "depth"}),
+    "features_true": (names.FEATURES_TRUE, (FEATURE_POINTS,), _STAMP | {"episode", "iteration", "u", "v", "depth"}),
+    "goal": (names.GOAL_FEATURES, (FEATURE_POINTS,), frozenset({"u", "v", "depth"})),
+    "camera_info": (names.CAMERA_INFO, ("sensor_msgs/msg/CameraInfo",), frozenset({"k"})),
+    "pose": (names.CAMERA_POSE, ("geometry_msgs/msg/PoseStamped",), _STAMP | {"pose"}),
+    "twist": (names.CMD_TWIST, ("geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist"),
               _STAMP | {"twist", "linear", "angular"}),
-    "status": (contract.STATUS.removeprefix("~/"), ("vs_interfaces/msg/ControllerStatus",),
+    "status": (names.STATUS.removeprefix("~/"), ("vs_interfaces/msg/ControllerStatus",),
                _STAMP | {"code", "law_status", "episode", "iteration", "error_px"}),
-    "result": (contract.EPISODE_RESULT, ("vs_interfaces/msg/EpisodeResult",), ALL),
-    "progress": (contract.EPISODE_PROGRESS, ("vs_interfaces/msg/EpisodeProgress",),
+    "result": (names.EPISODE_RESULT, ("vs_interfaces/msg/EpisodeResult",), ALL),
+    "progress": (names.EPISODE_PROGRESS, ("vs_interfaces/msg/EpisodeProgress",),
                  _STAMP | {"episode", "iteration", "halt_reason", "error_px"}),
 }
 JOINED = ("features_true", "pose", "twist", "status", "progress")

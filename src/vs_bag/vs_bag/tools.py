@@ -30,10 +30,8 @@ ATOL = 1e-9
 
 def describe_problems(stream: EpisodeStream) -> list[str]:
     """What is missing or odd in a bag that was read: truncation, metadata counts, orphans."""
-    out = list(stream.reader.problems)
+    out = incompleteness(stream)
     bag = stream.bag
-    if bag.metadata is None and bag.path.is_dir():
-        out.append(f"{bag.path}: no metadata.yaml (the recorder did not close the bag)")
     recorded = bag.recorded_counts()
     if recorded:
         for topic, count in recorded.items():
@@ -46,6 +44,16 @@ def describe_problems(stream: EpisodeStream) -> list[str]:
     if stream.ignored:
         out.append(f"{bag.path}: ignored second stream(s) {', '.join(stream.ignored)}")
     out.extend(f"{bag.path}: {p}" for p in stream.problems)
+    return out
+
+
+def incompleteness(stream: EpisodeStream) -> list[str]:
+    """Why a bag that was read is incomplete: its files cut short or damaged, or no metadata.yaml
+    in a rosbag2 directory (the recorder did not close it); empty when it was read in full."""
+    out = list(stream.reader.problems)
+    bag = stream.bag
+    if bag.metadata is None and bag.path.is_dir():
+        out.append(f"{bag.path}: no metadata.yaml (the recorder did not close the bag)")
     return out
 
 
@@ -82,7 +90,8 @@ def info(bag: Bag) -> dict:
         "bag": str(bag.path),
         "files": [str(f) for f in bag.files],
         "size_bytes": bag.size,
-        "complete": stream.reader.complete and bag.metadata is not None if bag.path.is_dir() else stream.reader.complete,
+        "complete": not incompleteness(stream),
+        "incomplete": incompleteness(stream),
         "duration_s": None if first is None else (last - first) / 1e9,
         "messages": sum(t.count for t in topics),
         "topics": [{"topic": t.topic, "type": t.msgtype, "count": t.count,
@@ -152,14 +161,18 @@ class _Recompute:
 
         self.ctx = ctx
         self.problems: list[str] = []
-        if not isinstance(criteria, HaltCriteria):  # the recorded ones (EpisodeInfo), with fields replaced
-            criteria = halt_criteria({**(ctx.info or {}), **(criteria or {})})
-        self.criteria = criteria
         self.metrics = None
         self.halt = Halt.RUNNING
         self.after_halt = 0
         self.next_iteration = 0
         self.stopped = False
+        if not isinstance(criteria, HaltCriteria):  # the recorded ones (EpisodeInfo), with fields replaced
+            try:
+                criteria = halt_criteria({**(ctx.info or {}), **(criteria or {})})
+            except ValueError as exc:
+                self.problems.append(f"the recorded halt criteria do not hold: {exc}")
+                criteria = None
+        self.criteria = criteria
         if ctx.intrinsics is None:
             self.problems.append("no camera_info: features cannot be converted to core coordinates")
         if ctx.goal_xy is None:
@@ -250,8 +263,8 @@ class _Recompute:
         return out
 
 
-def recompute(bag: Bag, criteria: HaltCriteria | dict | None = None) -> tuple[list[Recomputed], list[str]]:
-    """The recomputed metrics of every episode of ``bag`` and the bag's problems.
+def recompute(bag: Bag, criteria: HaltCriteria | dict | None = None) -> tuple[list[Recomputed], EpisodeStream]:
+    """The recomputed metrics of every episode of ``bag`` and the stream that read it.
 
     ``criteria``: the halt criteria (None: each episode's recorded ones, ``vs_graph.convert.halt_criteria``
     of its EpisodeInfo; a dict: those with its fields replaced)."""
@@ -270,7 +283,7 @@ def recompute(bag: Bag, criteria: HaltCriteria | dict | None = None) -> tuple[li
     require_messages(stream)
     if not out:
         raise BagError(bag.path, "no episode: the bag has no features topic of the node graph")
-    return out, describe_problems(stream)
+    return out, stream
 
 
 def format_recomputed(r: Recomputed) -> str:

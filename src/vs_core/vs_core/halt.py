@@ -59,9 +59,16 @@ def law_failure_halt(status: np.ndarray) -> np.ndarray:
     return out
 
 
+MAX_ITERATIONS = 2**32 - 1
+"""The largest max_iterations: the iteration fields of the episode messages are uint32."""
+MAX_STEADY_ITERATIONS = 10_000
+"""The largest steady window: the tracker keeps the last steady_iterations + 1 errors of every episode."""
+
+
 @dataclass(frozen=True)
 class HaltCriteria:
-    """Thresholds of the halt criteria, in pixels, metres and iterations."""
+    """Thresholds of the halt criteria, in pixels, metres and iterations (steady_iterations at most
+    MAX_STEADY_ITERATIONS, max_iterations at most MAX_ITERATIONS)."""
 
     success_px: float = 1.0
     steady_iterations: int = 5
@@ -75,10 +82,14 @@ class HaltCriteria:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"HaltCriteria.{name} must be positive, got {v!r}")
-        for name in ("steady_iterations", "max_iterations"):
+        for name, most in (("steady_iterations", MAX_STEADY_ITERATIONS), ("max_iterations", MAX_ITERATIONS)):
             v = getattr(self, name)
-            if int(v) != v or v < 1:
-                raise ValueError(f"HaltCriteria.{name} must be a positive integer, got {v!r}")
+            try:
+                ok = int(v) == v and 1 <= v <= most
+            except (OverflowError, ValueError, TypeError):
+                ok = False
+            if not ok:
+                raise ValueError(f"HaltCriteria.{name} must be an integer in 1..{most}, got {v!r}")
 
 
 def mean_point_error(f: np.ndarray, f_star: np.ndarray) -> np.ndarray:

@@ -1,6 +1,7 @@
 """Names and QoS profiles of the node graph (docs/node-graph.md), defined once for every node.
 
-Names are relative, so a namespace or a remapping moves them; ``~/x`` is private to a node.
+The names are those of ``vs_graph.names`` (which the bag tools import without rclpy). Names are
+relative, so a namespace or a remapping moves them; ``~/x`` is private to a node.
 """
 
 from __future__ import annotations
@@ -13,27 +14,7 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 
-# --- topics ---------------------------------------------------------------------------------------
-EPISODE = "episode"
-FEATURES = "features"
-FEATURES_TRUE = "features_true"
-GOAL_FEATURES = "goal_features"
-CAMERA_INFO = "camera_info"
-CAMERA_POSE = "camera_pose"
-CMD_TWIST = "cmd_twist"
-STATUS = "~/status"
-EPISODE_RESULT = "episode_result"
-EPISODE_PROGRESS = "episode_progress"
-CLOCK = "/clock"
-
-# --- services -------------------------------------------------------------------------------------
-START_EPISODE = "start_episode"
-STOP_EPISODE = "stop_episode"
-ABORT_EPISODE = "abort_episode"
-
-# --- frames ---------------------------------------------------------------------------------------
-CAMERA_FRAME = "camera_optical_frame"
-GOAL_FRAME = "goal"
+from vs_graph.names import *  # noqa: F401,F403  (the names, defined without rclpy for the bag tools)
 
 # --- QoS ------------------------------------------------------------------------------------------
 STREAM_DEPTH = 10

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import re
 import shutil
-import tempfile
 from pathlib import Path
 
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer as McapWriter
@@ -40,21 +39,6 @@ def bag_name(method: str, task: str, value: float, noise_px: float, depth_mode: 
     """``<method>_<task>_<value>_<noise>_<depth>_<trial>``: one name per episode of a sweep."""
     name = f"{method}_{task}_{value:g}_{noise_px:g}_{depth_mode}_{trial}"
     return re.sub(r"[^A-Za-z0-9._+-]", "-", name)
-
-
-def bag_dir_problem(path: str) -> str | None:
-    """None when bags can be written in directory ``path`` (created if missing), else what stops it."""
-    if not path:
-        return "is empty: name the directory of the bags"
-    if Path(path).exists() and not Path(path).is_dir():
-        return "cannot hold bags: it exists and is not a directory"
-    try:
-        Path(path).mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=path):
-            pass
-    except OSError as exc:
-        return f"cannot hold bags: {exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else "")
-    return None
 
 
 def _is_bag(path: Path) -> bool:

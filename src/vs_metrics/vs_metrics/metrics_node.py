@@ -40,9 +40,10 @@ from vs_core.halt import Halt
 from vs_graph import cdr, contract, wire
 from vs_graph.convert import Intrinsics, halt_criteria, matrix_from_quaternion, point_arrays, stamp_ns, to_stamp
 from vs_graph.params import ParameterError, declare, load_spec
+from vs_graph.paths import directory_problem
 from vs_graph.runtime import run_node
 
-from vs_metrics.bag import EpisodeBag, bag_dir_problem, bag_name, ros_type_name
+from vs_metrics.bag import EpisodeBag, bag_name, ros_type_name
 from vs_metrics.episode import EpisodeMetrics
 
 SPECS = load_spec("vs_metrics", "parameters.yaml")
@@ -78,8 +79,8 @@ class MetricsNode(Node):
         self.undecodable = 0
         """Messages ignored because they did not decode."""
         self.bag_dir = Path(cfg["bag_dir"])
-        if cfg["record"] and (problem := bag_dir_problem(cfg["bag_dir"])):
-            raise ParameterError(f"parameter 'bag_dir' = {cfg['bag_dir']!r} {problem}")
+        if cfg["record"] and (problem := directory_problem(cfg["bag_dir"])):
+            raise ParameterError(f"parameter 'bag_dir' = {cfg['bag_dir']!r}: {problem}")
         self.results: list[EpisodeResult] = []
         """Every EpisodeResult this node published, in order."""
         self._record: Record | None = None

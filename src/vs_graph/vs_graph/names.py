@@ -1,0 +1,27 @@
+"""Topic, service and frame names of the node graph (docs/node-graph.md), without rclpy: what nodes
+(through ``vs_graph.contract``) and the bag tools find topics by.
+
+Names are relative, so a namespace or a remapping moves them; ``~/x`` is private to a node.
+"""
+
+# --- topics ---------------------------------------------------------------------------------------
+EPISODE = "episode"
+FEATURES = "features"
+FEATURES_TRUE = "features_true"
+GOAL_FEATURES = "goal_features"
+CAMERA_INFO = "camera_info"
+CAMERA_POSE = "camera_pose"
+CMD_TWIST = "cmd_twist"
+STATUS = "~/status"
+EPISODE_RESULT = "episode_result"
+EPISODE_PROGRESS = "episode_progress"
+CLOCK = "/clock"
+
+# --- services -------------------------------------------------------------------------------------
+START_EPISODE = "start_episode"
+STOP_EPISODE = "stop_episode"
+ABORT_EPISODE = "abort_episode"
+
+# --- frames ---------------------------------------------------------------------------------------
+CAMERA_FRAME = "camera_optical_frame"
+GOAL_FRAME = "goal"
