@@ -1,9 +1,11 @@
 """What the recorder's chunk cadence costs: ``vs_metrics.bag.EpisodeBag`` writing one episode's messages
-with a chunk closed and flushed every N measurements, against one chunk per episode (no flush).
+with a chunk closed and flushed every N measurements, against one chunk per episode (no flush) and
+rosbags' own MCAP writer (the recorder before it flushed).
 
 The messages are those of a ``bagsynth.write_stream`` episode (features, features_true, camera_pose,
 controller status, cmd_twist, episode_progress per measurement, as the metrics node records them),
-written in their order with ``end_measurement()`` after each measurement's six. "write" is CPU time per
+written in their order with ``end_measurement()`` after each measurement's six
+(``bagsynth.measurements_of``, ``bagsynth.record_like_the_metrics_node``). "write" is CPU time per
 measurement (``time.process_time``, best of ``--repeats``), "size" the .mcap file, "read" the CPU time
 of ``vs-bag``'s streaming read and join of the bag (``EpisodeStream``), per measurement. Run:
 ``make bench`` or ``python benchmarks/bench_recorder.py [--steps N]``; record the table in
@@ -23,36 +25,34 @@ from pathlib import Path
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
-def episode_messages(tmp: Path, steps: int) -> list[list[tuple[str, str, int, bytes]]]:
-    """One episode's messages grouped by measurement: [(topic, type, log_ns, cdr)] per measurement
-    (the first group also holds the episode's description)."""
-    from mcap.reader import make_reader
-
-    from bagsynth import write_stream
-
-    src = tmp / "src"
-    write_stream(src, episodes=1, steps=steps)
-    groups: list[list] = [[]]
-    with next(src.glob("*.mcap")).open("rb") as fh:
-        for schema, channel, message in make_reader(fh).iter_messages(log_time_order=False):
-            if channel.topic == "/features" and groups[-1] and any(t == "/features" for t, *_ in groups[-1]):
-                groups.append([])
-            groups[-1].append((channel.topic, schema.name, message.log_time, message.data))
-    return groups
-
-
-def record(path: Path, groups, every: int) -> float:
+def record(groups, path: Path, every: int) -> float:
     """CPU seconds to record ``groups`` with a chunk every ``every`` measurements."""
+    from bagsynth import record_like_the_metrics_node
     from vs_metrics import bag as recorder
 
     recorder.MEASUREMENTS_PER_CHUNK = every
     t0 = time.process_time()
-    bag = recorder.EpisodeBag(path)
+    record_like_the_metrics_node(groups, path)
+    return time.process_time() - t0
+
+
+def record_with_rosbags(groups, path: Path) -> float:
+    """CPU seconds to write ``groups`` with rosbags' own MCAP writer (the recorder before: 1 MiB
+    chunks, nothing on disk before the first)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from vs_graph.typestore import project_typestore
+
+    t0 = time.process_time()
+    writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    connections = {}
     for group in groups:
         for topic, msgtype, stamp, data in group:
-            bag.write(topic, msgtype, stamp, data)
-        bag.end_measurement()
-    bag.close()
+            if topic not in connections:
+                connections[topic] = writer.add_connection(topic, msgtype, typestore=project_typestore())
+            writer.write(connections[topic], stamp, data)
+    writer.close()
     return time.process_time() - t0
 
 
@@ -72,22 +72,26 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the synthetic-bag writer is test code
+    from bagsynth import measurements_of, write_stream
+
     tmp = Path(tempfile.mkdtemp(prefix="bench_recorder_"))
     try:
-        groups = episode_messages(tmp, args.steps)
+        src = tmp / "src"
+        messages = write_stream(src, episodes=1, steps=args.steps)
+        groups = measurements_of(src)
         n = len(groups)
-        print(f"load average {os.getloadavg()[0]:.2f}; {n} measurements, {sum(map(len, groups))} messages")
+        print(f"load average {os.getloadavg()[0]:.2f}; {n} measurements, {messages} messages")
         print("| chunk every | write [us/measurement] | size [bytes/measurement] | read [us/measurement] |")
         print("|---|---|---|---|")
-        for every in (1, 4, 8, 16, 64, 10**9):
+        for every in (1, 4, 8, 16, 64, 10**9, None):
             path = tmp / f"every{every}"
             writes, reads = [], []
             for _ in range(args.repeats):
                 shutil.rmtree(path, ignore_errors=True)
-                writes.append(record(path, groups, every))
+                writes.append(record_with_rosbags(groups, path) if every is None else record(groups, path, every))
                 reads.append(read(path))
             size = next(path.glob("*.mcap")).stat().st_size
-            label = "episode (no flush)" if every == 10**9 else f"{every} measurements"
+            label = {10**9: "episode (no flush)", None: "rosbags' writer (before)"}.get(every, f"{every} measurements")
             print(f"| {label} | {min(writes) / n * 1e6:.1f} | {size / n:.0f} | {min(reads) / n * 1e6:.1f} |")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

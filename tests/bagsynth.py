@@ -305,3 +305,32 @@ def write_stream(path: Path | str, episodes: int, steps: int, rate_hz: float = 3
         clock = int(stamps[-1]) + dt
     writer.close()
     return count
+
+
+def measurements_of(src: Path | str) -> list[list[tuple[str, str, int, bytes]]]:
+    """The messages of bag ``src`` (one MCAP file) in their order as (topic, type, log_ns, cdr),
+    grouped by measurement: a group begins at each ``features`` message (the first group also holds
+    what comes before it, the episode's description)."""
+    from mcap.reader import make_reader
+
+    groups: list[list] = [[]]
+    with next(Path(src).glob("*.mcap")).open("rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+            if channel.topic.endswith("/features") and any(t.endswith("/features") for t, *_ in groups[-1]):
+                groups.append([])
+            groups[-1].append((channel.topic, schema.name, message.log_time, message.data))
+    return groups
+
+
+def record_like_the_metrics_node(groups: list[list[tuple[str, str, int, bytes]]], path: Path | str) -> None:
+    """``groups`` (``measurements_of``) written through the metrics node's recorder
+    (``vs_metrics.bag.EpisodeBag``) into ``path``, with ``end_measurement()`` after each group: a chunk
+    every MEASUREMENTS_PER_CHUNK measurements, with CRCs."""
+    from vs_metrics.bag import EpisodeBag
+
+    bag = EpisodeBag(path)
+    for group in groups:
+        for topic, msgtype, stamp, data in group:
+            bag.write(topic, msgtype, stamp, data)
+        bag.end_measurement()
+    bag.close()

@@ -292,10 +292,17 @@ def _json_default(value):
     return str(value)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from vs_core.halt import HaltCriteria
+class _Parser(argparse.ArgumentParser):
+    """argparse with the command's one-line errors: ``vs-bag <command>: error: <what>``, exit 2."""
 
-    p = argparse.ArgumentParser(prog="vs-bag", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from vs_core.halt import MAX_ITERATIONS, MAX_STEADY_ITERATIONS, HaltCriteria
+
+    p = _Parser(prog="vs-bag", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
 
     i = sub.add_parser("info", help="episodes, topics and types, message counts, duration, halt reasons")
@@ -305,10 +312,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("metrics", help="recompute each episode's metrics and halt reason; exit 1 where they differ")
     m.add_argument("bag", nargs="+")
+    most = {"max_iterations": f"1..{MAX_ITERATIONS}", "steady_iterations": f"1..{MAX_STEADY_ITERATIONS}"}
     for name, (kind, unit) in CRITERIA.items():
         m.add_argument(f"--{name.replace('_', '-')}", type=kind,
-                       help=f"halt criterion {name} [{unit}] instead of the episode's recorded one (EpisodeInfo; "
-                            f"{getattr(HaltCriteria(), name)!r} when the bag predates it)")
+                       help=f"halt criterion {name} [{unit}; {most.get(name, 'finite, > 0')}] instead of the "
+                            f"episode's recorded one (EpisodeInfo; {getattr(HaltCriteria(), name)!r} when the bag "
+                            "predates it)")
     m.add_argument("--json", action="store_true")
     m.set_defaults(func=cmd_metrics)
 
@@ -337,7 +346,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad argument (2, one line from _Parser)
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     try:
         if args.command == "export" and Path(args.out).suffix.lower() not in (".parquet", ".csv"):
             print(f"vs-bag export: error: --out {args.out}: the file name must end in .parquet or .csv", file=sys.stderr)

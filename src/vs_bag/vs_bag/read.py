@@ -866,31 +866,51 @@ def _opcode_name(op: int) -> str:
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    """A chunk's records, decompressed; McapError when they do not come out as ``size`` bytes."""
     if compression == "":
         return data
     if compression == "zstd":
-        import zstandard
-
-        try:
-            return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-        except zstandard.ZstdError as exc:
-            raise McapError(f"zstd chunk does not decompress: {exc}") from None
+        return _unzstd(data, size)
     if compression == "lz4":
         import lz4.frame
 
+        d = lz4.frame.LZ4FrameDecompressor()
         try:
-            return lz4.frame.decompress(data)
+            out = d.decompress(data, max_length=size)
         except RuntimeError as exc:
             raise McapError(f"lz4 chunk does not decompress: {exc}") from None
+        if not d.eof:
+            raise McapError(f"lz4 chunk does not end within its declared {size} bytes")
+        return out
     raise McapError(f"unsupported chunk compression {compression!r}")
+
+
+def _unzstd(data: bytes, limit: int) -> bytes:
+    """zstd-compressed ``data`` decompressed, at most ``limit`` bytes; McapError for a frame that does
+    not decompress or says or gives more (nothing larger than ``limit`` is allocated)."""
+    import zstandard
+
+    try:
+        size = zstandard.frame_content_size(data)
+        if size > limit:
+            raise McapError(f"zstd frame of {size} bytes, more than the {limit} expected")
+        if size >= 0:
+            return zstandard.ZstdDecompressor().decompress(data)
+        reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data), read_across_frames=True)
+        parts, total = [], 0
+        while part := reader.read(min(1 << 20, limit + 1 - total) or 1):
+            parts.append(part)
+            total += len(part)
+            if total > limit:
+                raise McapError(f"zstd data of more than the {limit} bytes expected")
+        return b"".join(parts)
+    except zstandard.ZstdError as exc:
+        raise McapError(f"zstd data does not decompress: {exc}") from None
 
 
 def _decompress_messages(data: bytes, starts: np.ndarray, lengths: np.ndarray):
     """rosbag2 per-message zstd compression: the decompressed messages packed into one buffer."""
-    import zstandard
-
-    d = zstandard.ZstdDecompressor()
-    parts = [d.decompress(data[s:s + n]) for s, n in zip(starts.tolist(), lengths.tolist())]
+    parts = [_unzstd(data[s:s + n], MAX_RECORD_BYTES) for s, n in zip(starts.tolist(), lengths.tolist())]
     sizes = np.array([len(p) for p in parts], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
     return b"".join(parts), offsets, sizes
