@@ -47,7 +47,8 @@ NO_DEFINITION = "no definition in the bag, and neither a ROS 2 Jazzy nor a vs_in
 METADATA = "metadata.yaml"
 IDL_SEPARATOR = "=" * 80 + "\n"
 _HEAD = struct.Struct("<BQ")  # record opcode, payload length
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_MESSAGE_HEAD = struct.Struct("<HIqq")  # channel id, sequence, log time, publish time (beyond 2**63: negative,
+                                       # as the index's times become in int64)
 _MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size
 RUN_BYTES = 1 << 20
 """Chunks and messages written outside chunks are decoded in runs of about this size."""

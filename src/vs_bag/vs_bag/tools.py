@@ -210,7 +210,11 @@ class _Recompute:
                 return
             self.next_iteration = k + 1
             T_wc = np.eye(4)
-            T_wc[:3, :3] = matrix_from_quaternion(*c["orientation"][i])
+            try:
+                T_wc[:3, :3] = matrix_from_quaternion(*c["orientation"][i])
+            except ValueError as exc:
+                self._stop(f"measurement {k}: camera_pose: {exc}")
+                return
             T_wc[:3, 3] = c["position"][i]
             self.halt = self.metrics.observe(f_meas[i], f_true[i], z_true[i], T_wc)
             if self.halt == Halt.RUNNING and int(c["status_code"][i]) >= 0:
