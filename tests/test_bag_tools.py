@@ -455,3 +455,23 @@ def test_other_mcap_writers_read_the_same(synth, tmp_path, capsys, layout):
         assert code == 0 and err == "", err
         tables.append(pd.read_parquet(out_file).drop(columns="bag"))
     pd.testing.assert_frame_equal(tables[0], tables[1])
+
+
+# --- the recorder -----------------------------------------------------------------------------------
+
+def test_a_metrics_node_with_a_bag_dir_it_cannot_write_refuses_to_start(tmp_path, ros_domain_id):
+    """``-p bag_dir:=`` a path under a regular file lost every bag without a word and exited 0: the node
+    now refuses to start, one line naming the parameter and the path, exit 2, and the graph engine's
+    description of the dead node carries that line."""
+    import os
+
+    from vs_orchestrator.graph import NodeProcess, executable
+
+    (tmp_path / "file").write_text("not a directory")
+    bag_dir = tmp_path / "file" / "bags"
+    node = NodeProcess("metrics", [str(executable("vs_metrics", "metrics_node")), "--ros-args", "-p",
+                                   f"bag_dir:={bag_dir}"], dict(os.environ), tmp_path / "metrics.log").start()
+    assert node.proc.wait(timeout=60) == 2
+    lines = node.log_path.read_text().strip().splitlines()
+    assert lines == [f"metrics_node: parameter 'bag_dir' = '{bag_dir}': cannot be written: Not a directory ({bag_dir})"]
+    assert f"exited with code 2 ({lines[0]})" in node.describe()
