@@ -157,10 +157,6 @@ def _result_fields(result: dict | None) -> dict | None:
 
 
 def cmd_export(args) -> int:
-    from vs_bag import tools as bagtools
-    from vs_bag.read import BagError
-    from vs_bag.steps import EpisodeStream, Steps
-
     run = _Run("export")
     if not _output_ok(run, args.out, output_file_problem(args.out)):
         return run.code

@@ -5,11 +5,13 @@ definitions come from the bag's own schema records (a bag from a camera pipeline
 or older versions of the project's types, still reads); a type without a definition in the bag falls
 back to the ROS 2 Jazzy and the installed vs_interfaces definitions (vs_graph.typestore). Messages of
 the topics a caller asks for are decoded chunk by chunk into columns (``vs_graph.cdr.Program``): each
-chunk gives one ``Batch`` per topic.
+chunk (or run of small chunks, about ``RUN_BYTES``) gives one ``Batch`` per topic.
 
 A file cut short (a recorder killed with SIGKILL leaves no summary, no footer and no metadata.yaml)
 is read up to its last intact record: every complete chunk is used, and ``FileStatus.problem`` says
-where and how the file ends. The top-level records are read here rather than with mcap's
+where and how the file ends; a damaged one (a CRC, a size or a record that does not hold) is read up
+to the last intact chunk before the damage. No length read off a file is allocated beyond
+``MAX_RECORD_BYTES``. The top-level records are read here rather than with mcap's
 ``StreamReader``: that one turns every message index entry and every message into Python objects
 (48 MB/s on the workbench's small messages), while here each chunk's message index locates its
 messages with numpy; schema, channel and chunk records are parsed with mcap's record classes.
@@ -216,7 +218,7 @@ def _directory_bag(path: Path, strict: bool = True) -> Bag | None:
         entries = sorted(path.iterdir())
     except OSError as exc:
         raise BagError(path, f"cannot list the directory: {exc.strerror or exc}") from None
-    mcaps = [p for p in entries if p.suffix == ".mcap" or p.name.endswith(".mcap.zstd")]
+    mcaps = [p for p in entries if (p.suffix == ".mcap" or p.name.endswith(".mcap.zstd")) and not p.is_dir()]
     if meta_path not in entries:
         if not mcaps:
             if strict:
@@ -482,8 +484,8 @@ class _FileReader:
                     if chunk is not None:
                         self._chunk(chunk, index)
                         chunk, index = None, []
-                    if self._run_bytes >= RUN_BYTES:
-                        yield from self._drain()
+                    if self._run_bytes >= RUN_BYTES or op in (Opcode.SCHEMA, Opcode.CHANNEL):
+                        yield from self._drain()  # (a top-level channel may need a schema of the run)
                     if op == Opcode.CHUNK:
                         self._close_loose()
                         chunk = payload
