@@ -463,3 +463,29 @@ def test_a_camera_pose_that_is_no_rotation_stops_the_recomputation_there(zoo, tm
     code, out, err = run(capsys, "metrics", tmp_path / "zero_pose")
     assert code == 1 and "cannot check: measurement 3: camera_pose: quaternion (0.0, 0.0, 0.0, 0.0) is zero" in out, \
         out + err
+
+
+def test_a_definition_without_a_field_the_tools_need_is_refused_naming_it(zoo, tmp_path, capsys):
+    """camera_pose under a definition of PoseStamped whose field is named otherwise (another version,
+    or a flipped byte in the schema) raised KeyError out of metrics (exit 3); now the bag is refused
+    in one line naming the topic and the field."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    target = tmp_path / "renamed.mcap"
+    with next(zoo["bag"].glob("*.mcap")).open("rb") as src, target.open("wb") as out:
+        w = Writer(out)
+        w.start(profile="ros2", library="test")
+        schemas, channels = {}, {}
+        for schema, channel, message in make_reader(src).iter_messages(log_time_order=False):
+            if schema.id not in schemas:
+                text = schema.data.replace(b"Point position", b"Point pnsition")
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, text)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding, schemas[schema.id])
+            w.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        w.finish()
+    code, _, err = run(capsys, "metrics", target)
+    assert code == 2
+    one_error_line(err, "metrics", f"{target}: topic /camera_pose (geometry_msgs/msg/PoseStamped): the bag's "
+                                   "definition of the type has no field pose.position.x")

@@ -58,8 +58,9 @@ MAX_RECORD_BYTES = 1 << 28
 """The largest record (a chunk, also uncompressed) read: a larger length in a file is damage, and
 memory stays bounded whatever a damaged length says."""
 
-DAMAGE = (McapError, struct.error, UnicodeDecodeError)
-"""What a damaged record raises while it is parsed."""
+DAMAGE = (McapError, struct.error, UnicodeDecodeError, OverflowError)
+"""What a damaged record raises while it is parsed (OverflowError: a length beyond 2**63 that mcap's
+record classes hand to a read)."""
 
 _OTHER_FORMATS = {
     b"SQLite format 3\x00": "a rosbag2 SQLite3 bag (only MCAP storage is supported)",
@@ -304,6 +305,19 @@ class FileStatus:
     problem: str | None = None
 
 
+class Columns(dict):
+    """Decoded columns of one topic (field path -> array): a field that the bag's definition of the
+    type lacks (another version of it, or damage) is a BagError naming the topic and the field."""
+
+    def __init__(self, columns: dict, path: Path, topic: str, msgtype: str):
+        super().__init__(columns)
+        self._where = (path, topic, msgtype)
+
+    def __missing__(self, name: str):
+        path, topic, msgtype = self._where
+        raise BagError(path, f"topic {topic} ({msgtype}): the bag's definition of the type has no field {name}")
+
+
 @dataclass
 class Batch:
     """Messages of one topic from one chunk, in log-time order: ``log_ns`` (n,) int64 and the
@@ -418,7 +432,7 @@ class _FileReader:
         if self.r.bag.compression == "file" or self.path.name.endswith(".zstd"):
             import zstandard
 
-            return fh, zstandard.ZstdDecompressor().stream_reader(fh, read_across_frames=True), None
+            return fh, _ZstdStream(zstandard.ZstdDecompressor().stream_reader(fh, read_across_frames=True)), None
         return fh, fh, self.status.size
 
     def _records(self, stream, size: int | None) -> Iterator[tuple[int, bytes]]:
@@ -599,7 +613,7 @@ class _FileReader:
             if self.message_compressed:
                 buf, s, n = _decompress_messages(data, s, n)
             try:
-                columns = ch.program.decode(buf, s, n, ch.fields)
+                columns = Columns(ch.program.decode(buf, s, n, ch.fields), self.path, ch.topic, ch.msgtype)
             except (DecodeError, Unsupported) as exc:
                 raise BagError(self.path, f"topic {ch.topic} ({ch.msgtype}): cannot decode: {exc}") from None
             batches.append(Batch(ch.topic, ch.msgtype, t, columns))
@@ -859,6 +873,24 @@ def _skip(stream, n: int) -> None:
         if not step:
             return
         n -= len(step)
+
+
+class _ZstdStream:
+    """A zstd-compressed file read as a stream: corrupt data raises McapError (damage), not ZstdError."""
+
+    def __init__(self, reader):
+        self._reader = reader
+
+    def read(self, n: int) -> bytes:
+        import zstandard
+
+        try:
+            return self._reader.read(n)
+        except zstandard.ZstdError as exc:
+            raise McapError(f"zstd data does not decompress: {exc}") from None
+
+    def seekable(self) -> bool:
+        return False
 
 
 def _opcode_name(op: int) -> str:
