@@ -354,13 +354,14 @@ def test_flipped_or_zeroed_bytes_read_a_prefix_or_are_refused_in_one_line(intact
 
 @pytest.mark.parametrize("length", [2**40, 2**63 + 5, 2**64 - 1])
 def test_a_damaged_length_allocates_nothing_of_its_size(intact, tmp_path, capsys, length):
-    """A chunk record's length, and a chunk's declared uncompressed size, set to more than the
-    machine has: read up to there, without the allocation (the address-space limit would fail it)."""
+    """A chunk record's length, its declared uncompressed size and the length of its records set to
+    more than the machine has: read up to there, without the allocation (the address-space limit would
+    fail it), and no OverflowError (mcap's record classes hand a length beyond 2**63 to a read)."""
     import struct
 
     data, about = intact["recorder"]
     for start, _, _ in about["chunks"][:2]:
-        for offset in (start + 1, start + 9 + 16):  # its record length; its uncompressed size
+        for offset in (start + 1, start + 9 + 16, start + 9 + 32):  # record length, uncompressed size, records
             damaged = bytearray(data)
             damaged[offset:offset + 8] = struct.pack("<Q", length % 2**64)
             assert check_damaged(capsys, damaged_bag(tmp_path, bytes(damaged), about, False), "info") in (2, 4)
@@ -489,3 +490,16 @@ def test_a_definition_without_a_field_the_tools_need_is_refused_naming_it(zoo, t
     assert code == 2
     one_error_line(err, "metrics", f"{target}: topic /camera_pose (geometry_msgs/msg/PoseStamped): the bag's "
                                    "definition of the type has no field pose.position.x")
+
+
+def test_a_corrupt_zstd_compressed_file_reads_up_to_the_corruption(intact, tmp_path, capsys):
+    """rosbag2's file compression (.mcap.zstd) with a flipped byte raised ZstdError (exit 3)."""
+    import zstandard
+
+    data, _ = intact["rosbags"]
+    packed = bytearray(zstandard.ZstdCompressor(level=1, write_checksum=True).compress(data))
+    packed[len(packed) // 2] ^= 0x55
+    path = tmp_path / "bag.mcap.zstd"
+    path.write_bytes(bytes(packed))
+    code, _, err = run(capsys, "info", path)
+    assert code in (2, 4) and str(path) in err and "zstd data does not decompress" in err, err
