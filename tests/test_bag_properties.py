@@ -503,3 +503,37 @@ def test_a_corrupt_zstd_compressed_file_reads_up_to_the_corruption(intact, tmp_p
     path.write_bytes(bytes(packed))
     code, _, err = run(capsys, "info", path)
     assert code in (2, 4) and str(path) in err and "zstd data does not decompress" in err, err
+
+
+JUNK = st.one_of(st.none(), st.booleans(), st.integers(-2**70, 2**70), st.floats(), st.text(max_size=8),
+                 st.lists(st.integers(), max_size=2), st.dictionaries(st.text(max_size=4), st.integers(), max_size=2),
+                 st.just([{"topic_metadata": {"name": [], "type": 3}, "message_count": "many"}]))
+
+
+@settings(PROPERTY, max_examples=20)
+@given(data=st.data())
+def test_a_metadata_yaml_with_values_of_the_wrong_type_is_refused_naming_it(zoo, tmp_path_factory, capsys, data):
+    """A value of metadata.yaml replaced by one of another type raised AttributeError or TypeError
+    (exit 3); now the bag reads (the value was not needed) or metadata.yaml is refused in one line."""
+    import yaml
+
+    meta = yaml.safe_load((zoo["bag"] / "metadata.yaml").read_text())
+    node, key = meta["rosbag2_bagfile_information"], None
+    while True:  # walk down to a value to replace
+        keys = list(node) if isinstance(node, dict) else list(range(len(node)))
+        if not keys:
+            break
+        key = data.draw(st.sampled_from(keys))
+        if not isinstance(node[key], (dict, list)) or data.draw(st.booleans()):
+            break
+        node = node[key]
+    if key is None:
+        return
+    node[key] = data.draw(JUNK)
+    bag = tmp_path_factory.mktemp("meta") / "bag"
+    shutil.copytree(zoo["bag"], bag)
+    (bag / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    code, _, err = run(capsys, "metrics", bag)
+    assert code in (0, 1, 2, 4), err
+    if code == 2:
+        one_error_line(err, "metrics", str(bag))

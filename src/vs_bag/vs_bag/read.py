@@ -237,19 +237,16 @@ def _directory_bag(path: Path, strict: bool = True) -> Bag | None:
         raise BagError(meta_path, f"not a rosbag2 metadata file ({type(exc).__name__})") from None
     except OSError as exc:
         raise BagError(meta_path, f"cannot be read: {exc.strerror or exc}") from None
-    if not isinstance(info, dict):
-        raise BagError(meta_path, "not a rosbag2 metadata file (no rosbag2_bagfile_information mapping)")
-    storage = info.get("storage_identifier", "")
+    _check_metadata(info, meta_path)
+    storage = info.get("storage_identifier") or ""
     if storage != "mcap":
         raise BagError(path, f"storage {storage!r}: only MCAP bags are supported")
-    mode = str(info.get("compression_mode") or "").lower()
+    mode = (info.get("compression_mode") or "").lower()
     if mode not in ("", "none", "file", "message"):
         raise BagError(path, f"unknown compression mode {mode!r}")
     if mode in ("file", "message") and (info.get("compression_format") or "zstd") != "zstd":
         raise BagError(path, f"compression format {info.get('compression_format')!r}: only zstd is supported")
     names = info.get("relative_file_paths") or [p.name for p in mcaps]
-    if not isinstance(names, list) or not all(isinstance(n, str) and n for n in names):
-        raise BagError(meta_path, "relative_file_paths is not a list of file names")
     files = tuple(path / n for n in names)
     missing = [f.name for f in files if not f.exists()]
     if missing:
@@ -257,6 +254,30 @@ def _directory_bag(path: Path, strict: bool = True) -> Bag | None:
     for f in files:
         _regular(f)
     return Bag(path, files, info, "" if mode == "none" else mode)
+
+
+def _check_metadata(info, meta_path: Path) -> None:
+    """BagError unless the fields of rosbag2_bagfile_information that are read have their types."""
+    def refuse(what: str):
+        raise BagError(meta_path, f"not a rosbag2 metadata file: {what} (without it the .mcap files read alone)")
+
+    if not isinstance(info, dict):
+        refuse("no rosbag2_bagfile_information mapping")
+    for name in ("storage_identifier", "compression_mode", "compression_format"):
+        if not isinstance(info.get(name, ""), (str, type(None))):
+            refuse(f"{name} is not a string")
+    names = info.get("relative_file_paths") or []
+    if not isinstance(names, list) or not all(isinstance(n, str) and n for n in names):
+        refuse("relative_file_paths is not a list of file names")
+    topics = info.get("topics_with_message_count") or []
+    if not isinstance(topics, list):
+        refuse("topics_with_message_count is not a list")
+    for entry in topics:
+        meta = entry.get("topic_metadata") if isinstance(entry, dict) else None
+        count = entry.get("message_count", 0) if isinstance(entry, dict) else None
+        if not (isinstance(meta, dict) and all(isinstance(meta.get(k, ""), str) for k in ("name", "type"))
+                and isinstance(count, int) and not isinstance(count, bool) and count >= 0):
+            refuse(f"topics_with_message_count has an entry {entry!r:.80}")
 
 
 def _check_magic(path: Path) -> None:
