@@ -372,3 +372,38 @@ def test_an_episode_whose_bag_cannot_be_written_ends_the_node(context, tmp_path)
         g.close()
     assert f"cannot record episode 4: {blocker} exists and is not a bag" in str(ended.value)
     assert blocker.read_text() == "someone else's file"
+
+
+def test_a_bag_that_cannot_be_written_mid_episode_ends_the_node_naming_it(context, tmp_path, monkeypatch):
+    """A full disk at the third flush: the node ends with the episode and the reason (run_node makes
+    that exit 2) rather than running on without its bag; what was flushed reads as a bag cut short."""
+    import errno
+
+    from vs_graph.params import ParameterError
+    from vs_metrics.bag import EpisodeBag
+
+    flushes = []
+    original = EpisodeBag.flush
+
+    def flush(self):
+        flushes.append(1)
+        if len(flushes) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        original(self)
+
+    monkeypatch.setattr(EpisodeBag, "flush", flush)
+    g = Graph(context, tmp_path / "bags", "ibvs")
+    try:
+        with pytest.raises(ParameterError) as ended:
+            g.run(episode=6, method="ibvs", task="t1", value=30.0, noise_px=0.0, depth_mode="true", trial=0,
+                  base_seed=0, seed=0, max_iterations=300)
+    finally:
+        g.close()
+    assert str(ended.value) == (f"parameter 'bag_dir' = '{tmp_path / 'bags'}': cannot record episode 6: "
+                                "No space left on device")
+    from vs_bag.read import BagReader, find_bags
+
+    reader = BagReader(find_bags(tmp_path / "bags" / bag_name("ibvs", "t1", 30.0, 0.0, "true", 0))[0], lambda t, m: None)
+    for _ in reader:
+        pass
+    assert reader.topics["/features"].count == 8 and not reader.complete  # the first two flushes

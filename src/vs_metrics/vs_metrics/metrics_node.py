@@ -298,7 +298,9 @@ class MetricsNode(Node):
             self._cannot_record(rec, exc)
 
     def _cannot_record(self, rec: Record, exc: OSError) -> None:
-        """Recording was asked for and cannot happen: the node ends (exit 2, one line naming the bag)."""
+        """Recording was asked for and cannot happen: the node ends (exit 2, one line naming the bag;
+        what the bag holds so far stays as a bag cut short)."""
+        rec.bag = None
         raise ParameterError(f"parameter 'bag_dir' = {str(self.bag_dir)!r}: cannot record episode {rec.info.episode}: "
                              f"{exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else "")) from None
 

@@ -6,7 +6,8 @@ bag_dir:
   description: >-
     Directory of the episode bags (one rosbag2 directory per episode, named
     <method>_<task>_<value>_<noise>_<depth>_<trial>; a rerun replaces its bag). Relative to the
-    working directory.
+    working directory. With record on, made at start-up, and refused when it cannot be made or
+    written in.
 record:
   type: bool
   default: true
