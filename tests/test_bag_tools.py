@@ -167,7 +167,8 @@ def messages_per_chunk(path: Path) -> list[int]:
 
 def test_a_file_cut_short_is_read_up_to_its_last_intact_chunk(tmp_path, capsys):
     """Cut inside a chunk, inside the message indexes, inside the header: every message of the intact
-    chunks is read (and nothing of a partial one), the problem is named, metrics exits 1."""
+    chunks is read (and nothing of a partial one), the problem is named on stderr, and the commands
+    exit 4 (a bag read only in part)."""
     src = tmp_path / "src"
     write_stream(src, episodes=2, steps=2500)
     mcap = next(src.glob("*.mcap"))
@@ -198,13 +199,14 @@ def test_a_file_cut_short_is_read_up_to_its_last_intact_chunk(tmp_path, capsys):
             assert code == 2 and "nothing to read" in err and "cut short" in err, what
             continue
         code, out, err = cli(capsys, "info", bag)
-        assert code == 0 and "INCOMPLETE" in out and "cut short" in out, (what, err)
+        assert code == 4 and "INCOMPLETE" in out and "cut short" in out, (what, err)
+        assert f"vs-bag info: incomplete: {bag / mcap.name}: cut short" in err, err
         code, out, err = cli(capsys, "metrics", bag)
-        assert code == 1 and "cut short" in err, what
+        assert code == 4 and "cut short" in err, what
         if what == "inside chunk 3":  # episode 1 begins in chunk 3: its result is lost
             assert "no episode_result recorded (the bag was cut short" in out
     proc = run_vs_bag("metrics", tmp_path / "inside_chunk_3")
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr + proc.stdout
+    assert proc.returncode == 4 and "Traceback" not in proc.stderr + proc.stdout
     assert "cut short: ends inside a chunk record" in proc.stderr
 
 
@@ -458,3 +460,23 @@ def test_other_mcap_writers_read_the_same(synth, tmp_path, capsys, layout):
         assert code == 0 and err == "", err
         tables.append(pd.read_parquet(out_file).drop(columns="bag"))
     pd.testing.assert_frame_equal(tables[0], tables[1])
+
+
+# --- the recorder -----------------------------------------------------------------------------------
+
+def test_a_metrics_node_with_a_bag_dir_it_cannot_write_refuses_to_start(tmp_path, ros_domain_id):
+    """``-p bag_dir:=`` a path under a regular file lost every bag without a word and exited 0: the node
+    now refuses to start, one line naming the parameter and the path, exit 2, and the graph engine's
+    description of the dead node carries that line."""
+    import os
+
+    from vs_orchestrator.graph import NodeProcess, executable
+
+    (tmp_path / "file").write_text("not a directory")
+    bag_dir = tmp_path / "file" / "bags"
+    node = NodeProcess("metrics", [str(executable("vs_metrics", "metrics_node")), "--ros-args", "-p",
+                                   f"bag_dir:={bag_dir}"], dict(os.environ), tmp_path / "metrics.log").start()
+    assert node.proc.wait(timeout=60) == 2
+    lines = node.log_path.read_text().strip().splitlines()
+    assert lines == [f"metrics_node: parameter 'bag_dir' = '{bag_dir}': cannot be written: Not a directory ({bag_dir})"]
+    assert f"exited with code 2 ({lines[0]})" in node.describe()

@@ -22,7 +22,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from vs_core import camera, noise, scene
-from vs_core.halt import MAX_ITERATIONS, HaltCriteria
+from vs_core.halt import MAX_ITERATIONS, MAX_STEADY_ITERATIONS, HaltCriteria
 from vs_core.tasks import TASKS
 from vs_orchestrator import cli
 from vs_orchestrator.config import LIMITS, MAX_EPISODES, MAX_TASK_VALUES, ConfigError, load, parse
@@ -391,7 +391,8 @@ def test_noise_beyond_the_bound_is_refused_by_the_core(value):
 @pytest.mark.parametrize("value", [0, MAX_ITERATIONS + 1, 2**32, math.inf, math.nan, 2.5])
 def test_halt_criteria_iterations_are_bounded(name, value):
     """steady_iterations 2^32 in a StartEpisode made the metrics node allocate a ring of 2^32 errors."""
-    with pytest.raises(ValueError, match=rf"HaltCriteria\.{name} must be an integer in \[1, {MAX_ITERATIONS}\]"):
+    most = MAX_STEADY_ITERATIONS if name == "steady_iterations" else MAX_ITERATIONS
+    with pytest.raises(ValueError, match=rf"HaltCriteria\.{name} must be an integer in 1\.\.{most}"):
         HaltCriteria(**{name: value})
 
 

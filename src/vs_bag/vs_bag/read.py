@@ -5,11 +5,13 @@ definitions come from the bag's own schema records (a bag from a camera pipeline
 or older versions of the project's types, still reads); a type without a definition in the bag falls
 back to the ROS 2 Jazzy and the installed vs_interfaces definitions (vs_graph.typestore). Messages of
 the topics a caller asks for are decoded chunk by chunk into columns (``vs_graph.cdr.Program``): each
-chunk gives one ``Batch`` per topic.
+chunk (or run of small chunks, about ``RUN_BYTES``) gives one ``Batch`` per topic.
 
 A file cut short (a recorder killed with SIGKILL leaves no summary, no footer and no metadata.yaml)
 is read up to its last intact record: every complete chunk is used, and ``FileStatus.problem`` says
-where and how the file ends. The top-level records are read here rather than with mcap's
+where and how the file ends; a damaged one (a CRC, a size or a record that does not hold) is read up
+to the last intact chunk before the damage. No length read off a file is allocated beyond
+``MAX_RECORD_BYTES``. The top-level records are read here rather than with mcap's
 ``StreamReader``: that one turns every message index entry and every message into Python objects
 (48 MB/s on the workbench's small messages), while here each chunk's message index locates its
 messages with numpy; schema, channel and chunk records are parsed with mcap's record classes.
@@ -19,9 +21,11 @@ Anything that is not a readable bag raises ``BagError``: one line naming the fil
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import os
+import stat
 import struct
 import zlib
 from collections.abc import Callable, Iterator
@@ -37,6 +41,7 @@ from mcap.records import Channel, Chunk, Schema
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
 from vs_graph.cdr import DecodeError, Program, Unsupported
+from vs_graph.paths import file_kind
 from vs_graph.typestore import project_typestore
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -44,10 +49,18 @@ NO_DEFINITION = "no definition in the bag, and neither a ROS 2 Jazzy nor a vs_in
 METADATA = "metadata.yaml"
 IDL_SEPARATOR = "=" * 80 + "\n"
 _HEAD = struct.Struct("<BQ")  # record opcode, payload length
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_MESSAGE_HEAD = struct.Struct("<HIqq")  # channel id, sequence, log time, publish time (beyond 2**63: negative,
+                                       # as the index's times become in int64)
 _MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size
-PENDING_TOP_LEVEL_BYTES = 1 << 20
-"""Messages written outside chunks (unchunked MCAP) are gathered into batches of about this size."""
+RUN_BYTES = 1 << 20
+"""Chunks and messages written outside chunks are decoded in runs of about this size."""
+MAX_RECORD_BYTES = 1 << 28
+"""The largest record (a chunk, also uncompressed) read: a larger length in a file is damage, and
+memory stays bounded whatever a damaged length says."""
+
+DAMAGE = (McapError, struct.error, UnicodeDecodeError, OverflowError)
+"""What a damaged record raises while it is parsed (OverflowError: a length beyond 2**63 that mcap's
+record classes hand to a read)."""
 
 _OTHER_FORMATS = {
     b"SQLite format 3\x00": "a rosbag2 SQLite3 bag (only MCAP storage is supported)",
@@ -99,59 +112,133 @@ class Bag:
         return out
 
 
+MAX_DEPTH = 32
+"""Directory levels below a BAG argument that are searched for bags."""
+MAX_METADATA_BYTES = 16 << 20
+"""The largest metadata.yaml read."""
+NO_BAGS = "no bags in this directory"
+
+
 def find_bags(path: Path | str, errors: list[BagError] | None = None) -> list[Bag]:
     """The bags at ``path``: a rosbag2 directory, a bare .mcap file or a directory holding bags
-    (searched recursively, in sorted order). BagError when there is none or ``path`` is no bag.
+    (searched recursively in sorted order, at most ``MAX_DEPTH`` levels). BagError when there is none
+    or ``path`` is no bag.
 
-    With ``errors``, a bad bag inside a directory of bags is appended there and skipped, so one
-    broken episode does not hide the others."""
+    Symbolic links are followed, and every directory and file is taken once (by device and inode):
+    a link back up the tree or to a bag found already adds nothing; real directories are searched
+    before linked ones, so a bag reached both ways is named by its real path. Only regular files are
+    opened: a FIFO, a device or a socket is refused by its type. With ``errors``, a bad bag inside a
+    directory of bags is appended there and skipped, so one broken episode does not hide the others."""
     path = Path(path)
-    if not path.exists():
-        raise BagError(path, "no such file or directory")
-    if path.is_file():
+    st = _stat(path)
+    if stat.S_ISREG(st.st_mode):
         if path.name == METADATA:
             return [_directory_bag(path.parent)]
         _check_magic(path)
         return [Bag(path, (path,), None)]
+    if not stat.S_ISDIR(st.st_mode):
+        raise BagError(path, f"{file_kind(st.st_mode)}, neither a bag file nor a directory")
+    return _search(path, st, 0, set(), errors)
+
+
+def _search(path: Path, st: os.stat_result, depth: int, seen: set, errors: list[BagError] | None) -> list[Bag]:
+    """The bags of directory ``path`` (``seen``: (device, inode) of what was taken already)."""
+    key = (st.st_dev, st.st_ino)
+    if key in seen:
+        return []
+    seen.add(key)
     bag = _directory_bag(path, strict=False)
     if bag is not None:
-        return [bag]
-    bags = []
-    for child in sorted(path.iterdir()):
-        if child.name.startswith("."):
-            continue
-        if child.is_dir():
-            try:
-                bags.extend(find_bags(child, errors))
-            except BagError as exc:
-                if exc.problem == "no bags in this directory":
-                    continue
-                if errors is None:
-                    raise
-                errors.append(exc)
-        elif child.suffix == ".mcap":
-            bags.append(Bag(child, (child,), None))
-    if not bags and not (errors and any(path in e.path.parents for e in errors)):
-        raise BagError(path, "no bags in this directory")
+        return [bag] if _take(seen, bag.files) else []
+    if depth >= MAX_DEPTH:
+        raise BagError(path, f"more than {MAX_DEPTH} directory levels below the argument: not searched")
+    try:
+        children = sorted(path.iterdir())
+    except OSError as exc:
+        raise BagError(path, f"cannot list the directory: {exc.strerror or exc}") from None
+    bags: list[Bag] = []
+    n_errors = len(errors or ())
+    for child in sorted((c for c in children if not c.name.startswith(".")), key=lambda c: c.is_symlink()):
+        try:
+            cst = _stat(child)
+            if stat.S_ISDIR(cst.st_mode):
+                try:
+                    bags.extend(_search(child, cst, depth + 1, seen, errors))
+                except BagError as exc:
+                    if exc.problem != NO_BAGS:
+                        raise
+            elif child.suffix == ".mcap":
+                if not stat.S_ISREG(cst.st_mode):
+                    raise BagError(child, f"{file_kind(cst.st_mode)}, not a bag file")
+                if _take(seen, [child]):
+                    bags.append(Bag(child, (child,), None))
+        except BagError as exc:
+            if errors is None:
+                raise
+            errors.append(exc)
+    if not bags and len(errors or ()) == n_errors:
+        raise BagError(path, NO_BAGS)
     return bags
+
+
+def _take(seen: set, files) -> bool:
+    """Marks ``files`` as taken; False when every one of them was taken already."""
+    keys = set()
+    for f in files:
+        st = f.stat()
+        keys.add((st.st_dev, st.st_ino))
+    if keys <= seen:
+        return False
+    seen |= keys
+    return True
+
+
+def _stat(path: Path) -> os.stat_result:
+    """``os.stat`` (links followed) or BagError naming what is wrong with the path."""
+    try:
+        return path.stat()
+    except OSError as exc:
+        problem = {errno.ENOENT: "no such file or directory", errno.ENOTDIR: "not a directory: a part of the path is a file",
+                   errno.ELOOP: "a loop of symbolic links", errno.EACCES: "permission denied"}.get(exc.errno)
+        if exc.errno == errno.ENOENT and path.is_symlink():
+            problem = f"a symbolic link to {os.readlink(path)}, which does not exist"
+        raise BagError(path, problem or f"cannot be read: {exc.strerror or exc}") from None
+
+
+def _regular(path: Path, what: str = "not a bag file") -> os.stat_result:
+    st = _stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        raise BagError(path, f"{file_kind(st.st_mode)}, {what}")
+    return st
 
 
 def _directory_bag(path: Path, strict: bool = True) -> Bag | None:
     """A rosbag2 directory (metadata.yaml, or .mcap files only: a recording cut short)."""
     meta_path = path / METADATA
-    mcaps = sorted(p for p in path.iterdir() if p.is_file() and (p.suffix == ".mcap" or p.name.endswith(".mcap.zstd")))
-    if not meta_path.exists():
-        if mcaps:
-            return Bag(path, tuple(mcaps), None, "file" if mcaps[0].name.endswith(".zstd") else "")
-        if strict:
-            raise BagError(path, f"no {METADATA} and no .mcap file: not a rosbag2 directory")
-        return None
+    try:
+        entries = sorted(path.iterdir())
+    except OSError as exc:
+        raise BagError(path, f"cannot list the directory: {exc.strerror or exc}") from None
+    mcaps = [p for p in entries if (p.suffix == ".mcap" or p.name.endswith(".mcap.zstd")) and not p.is_dir()]
+    if meta_path not in entries:
+        if not mcaps:
+            if strict:
+                raise BagError(path, f"no {METADATA} and no .mcap file: not a rosbag2 directory")
+            return None
+        for f in mcaps:
+            _regular(f)
+        return Bag(path, tuple(mcaps), None, "file" if mcaps[0].name.endswith(".zstd") else "")
+    if _regular(meta_path, f"not a {METADATA} file").st_size > MAX_METADATA_BYTES:
+        raise BagError(meta_path, f"larger than {MAX_METADATA_BYTES} bytes: not a rosbag2 metadata file")
     try:
         raw = yaml.safe_load(meta_path.read_text())
         info = raw["rosbag2_bagfile_information"]
     except (yaml.YAMLError, KeyError, TypeError, UnicodeDecodeError) as exc:
         raise BagError(meta_path, f"not a rosbag2 metadata file ({type(exc).__name__})") from None
-    storage = info.get("storage_identifier", "")
+    except OSError as exc:
+        raise BagError(meta_path, f"cannot be read: {exc.strerror or exc}") from None
+    _check_metadata(info, meta_path)
+    storage = info.get("storage_identifier") or ""
     if storage != "mcap":
         raise BagError(path, f"storage {storage!r}: only MCAP bags are supported")
     mode = (info.get("compression_mode") or "").lower()
@@ -164,7 +251,33 @@ def _directory_bag(path: Path, strict: bool = True) -> Bag | None:
     missing = [f.name for f in files if not f.exists()]
     if missing:
         raise BagError(path, f"{METADATA} lists {', '.join(missing)}, which does not exist")
+    for f in files:
+        _regular(f)
     return Bag(path, files, info, "" if mode == "none" else mode)
+
+
+def _check_metadata(info, meta_path: Path) -> None:
+    """BagError unless the fields of rosbag2_bagfile_information that are read have their types."""
+    def refuse(what: str):
+        raise BagError(meta_path, f"not a rosbag2 metadata file: {what} (without it the .mcap files read alone)")
+
+    if not isinstance(info, dict):
+        refuse("no rosbag2_bagfile_information mapping")
+    for name in ("storage_identifier", "compression_mode", "compression_format"):
+        if not isinstance(info.get(name, ""), (str, type(None))):
+            refuse(f"{name} is not a string")
+    names = info.get("relative_file_paths") or []
+    if not isinstance(names, list) or not all(isinstance(n, str) and n for n in names):
+        refuse("relative_file_paths is not a list of file names")
+    topics = info.get("topics_with_message_count") or []
+    if not isinstance(topics, list):
+        refuse("topics_with_message_count is not a list")
+    for entry in topics:
+        meta = entry.get("topic_metadata") if isinstance(entry, dict) else None
+        count = entry.get("message_count", 0) if isinstance(entry, dict) else None
+        if not (isinstance(meta, dict) and all(isinstance(meta.get(k, ""), str) for k in ("name", "type"))
+                and isinstance(count, int) and not isinstance(count, bool) and count >= 0):
+            refuse(f"topics_with_message_count has an entry {entry!r:.80}")
 
 
 def _check_magic(path: Path) -> None:
@@ -211,6 +324,19 @@ class FileStatus:
     chunks: int = 0
     messages: int = 0
     problem: str | None = None
+
+
+class Columns(dict):
+    """Decoded columns of one topic (field path -> array): a field that the bag's definition of the
+    type lacks (another version of it, or damage) is a BagError naming the topic and the field."""
+
+    def __init__(self, columns: dict, path: Path, topic: str, msgtype: str):
+        super().__init__(columns)
+        self._where = (path, topic, msgtype)
+
+    def __missing__(self, name: str):
+        path, topic, msgtype = self._where
+        raise BagError(path, f"topic {topic} ({msgtype}): the bag's definition of the type has no field {name}")
 
 
 @dataclass
@@ -289,7 +415,7 @@ class BagReader:
         for path in self.bag.files:
             try:
                 out.update(_summary_topics(path))
-            except (OSError, McapError, struct.error, UnicodeDecodeError):
+            except (OSError, *DAMAGE):
                 continue
         return out
 
@@ -316,7 +442,9 @@ class _FileReader:
         self.status = FileStatus(path, path.stat().st_size)
         bag_reader.files.append(self.status)
         self.message_compressed = bag_reader.bag.compression == "message"
-        self._pending = bytearray()
+        self._run: list[tuple[bytes, list[bytes] | None]] = []  # decompressed chunks with their message
+        self._loose = bytearray()  # index records, and runs of message records written outside chunks
+        self._run_bytes = 0
 
     # --- records ----------------------------------------------------------------------------------
 
@@ -325,7 +453,7 @@ class _FileReader:
         if self.r.bag.compression == "file" or self.path.name.endswith(".zstd"):
             import zstandard
 
-            return fh, zstandard.ZstdDecompressor().stream_reader(fh, read_across_frames=True), None
+            return fh, _ZstdStream(zstandard.ZstdDecompressor().stream_reader(fh, read_across_frames=True)), None
         return fh, fh, self.status.size
 
     def _records(self, stream, size: int | None) -> Iterator[tuple[int, bytes]]:
@@ -345,13 +473,17 @@ class _FileReader:
             if len(head) < _HEAD.size:
                 raise _Truncated(pos, "ends without the MCAP footer" if not head else "ends inside a record header")
             op, length = _HEAD.unpack(head)
-            name = _opcode_name(op)
             if size is not None and length > size - pos - _HEAD.size:
-                raise _Truncated(pos, f"ends inside a {name} record ({size - pos - _HEAD.size} of its {length} bytes present)")
+                raise _Truncated(pos, f"ends inside a {_opcode_name(op)} record ({size - pos - _HEAD.size} of its "
+                                      f"{length} bytes present)")
             if op in wanted:
+                if length > MAX_RECORD_BYTES:
+                    raise McapError(f"a {_opcode_name(op)} record of {length} bytes declared, more than the "
+                                    f"{MAX_RECORD_BYTES} this reader takes")
                 payload = _read_exact(stream, length)
                 if len(payload) < length:
-                    raise _Truncated(pos, f"ends inside a {name} record ({len(payload)} of its {length} bytes present)")
+                    raise _Truncated(pos, f"ends inside a {_opcode_name(op)} record ({len(payload)} of its {length} "
+                                          "bytes present)")
             else:
                 payload = b""
                 _skip(stream, length)
@@ -367,59 +499,87 @@ class _FileReader:
                 return
 
     def chunks(self) -> Iterator[list[Batch]]:
-        """The batches of each chunk (and of each run of messages written outside chunks).
+        """The batches of each run of chunks (and of messages written outside chunks).
 
-        A chunk is decoded once the message index records that follow it are read: they give the
-        offset of every message in the chunk, so the records need not be walked one by one."""
+        A chunk is taken once the message index records that follow it are read: they give the
+        offset of every message in the chunk, so the records need not be walked one by one. Small
+        chunks (a recorder that flushes every few measurements) are decoded together, in runs of
+        about ``RUN_BYTES``."""
         fh, stream, size = self._open()
         chunk: bytes | None = None
         index: list[bytes] = []
+        cut: _Truncated | None = None
+        damage: Exception | None = None
         try:
-            for op, payload in self._records(stream, size):
-                if op == Opcode.MESSAGE_INDEX:
-                    index.append(payload)
-                    continue
+            try:
+                for op, payload in self._records(stream, size):
+                    if op == Opcode.MESSAGE_INDEX:
+                        index.append(payload)
+                        continue
+                    if chunk is not None:
+                        self._chunk(chunk, index)
+                        chunk, index = None, []
+                    if self._run_bytes >= RUN_BYTES or op in (Opcode.SCHEMA, Opcode.CHANNEL):
+                        yield from self._drain()  # (a top-level channel may need a schema of the run)
+                    if op == Opcode.CHUNK:
+                        self._close_loose()
+                        chunk = payload
+                    elif op == Opcode.MESSAGE:
+                        self._loose += _HEAD.pack(op, len(payload)) + payload
+                        self._run_bytes += _HEAD.size + len(payload)
+                    elif op == Opcode.SCHEMA:
+                        self._schema(payload)
+                    elif op == Opcode.CHANNEL:
+                        self._channel(payload)
                 if chunk is not None:
-                    yield from self._chunk(chunk, index)
-                    chunk, index = None, []
-                if op == Opcode.CHUNK:
-                    yield from self._flush_pending()
-                    chunk = payload
-                elif op == Opcode.MESSAGE:
-                    self._pending += _HEAD.pack(op, len(payload)) + payload
-                    if len(self._pending) >= PENDING_TOP_LEVEL_BYTES:
-                        yield from self._flush_pending()
-                elif op == Opcode.SCHEMA:
-                    self._schema(payload)
-                elif op == Opcode.CHANNEL:
-                    self._channel(payload)
-            if chunk is not None:
-                yield from self._chunk(chunk, index)
-            yield from self._flush_pending()
-        except _Truncated as exc:
-            if chunk is not None:  # complete, only (some of) its index is missing
-                yield from self._chunk(chunk, index)
-            yield from self._flush_pending()
-            st = self.status
-            st.problem = (f"cut short: {exc.what}; read up to byte {st.intact_bytes} of {st.size} "
-                          f"({st.chunks} intact chunk(s), {st.messages} messages); no summary")
-        except (McapError, struct.error, UnicodeDecodeError) as exc:
-            yield from self._flush_pending()
-            self.status.problem = f"corrupt after byte {self.status.intact_bytes}: {exc}"
+                    self._chunk(chunk, index)
+            except _Truncated as exc:
+                cut = exc
+                if chunk is not None:  # complete, only (some of) its index is missing
+                    self._chunk(chunk, index)
+            yield from self._drain()
+        except DAMAGE as exc:
+            damage = exc
+            try:  # the intact chunks before the damage
+                yield from self._drain()
+            except DAMAGE:
+                pass
         except OSError as exc:
             raise BagError(self.path, f"cannot read: {exc.strerror or exc}") from None
         finally:
             fh.close()
+        st = self.status
+        read = f"{st.chunks} intact chunk(s), {st.messages} messages"
+        if damage is not None:
+            st.complete = False
+            st.problem = (f"damaged after byte {st.intact_bytes} of {st.size}: {str(damage) or type(damage).__name__}; "
+                          f"read up to there ({read})")
+        elif cut is not None:
+            st.problem = f"cut short: {cut.what}; read up to byte {st.intact_bytes} of {st.size} ({read}); no summary"
 
-    def _flush_pending(self) -> Iterator[list[Batch]]:
-        if self._pending:
-            data, self._pending = bytes(self._pending), bytearray()
-            yield from self._messages(data)
+    # --- runs of chunks ---------------------------------------------------------------------------
 
-    # --- chunks -----------------------------------------------------------------------------------
+    def _close_loose(self) -> None:
+        """Messages written outside chunks so far become a segment of the run."""
+        if self._loose:
+            self._run.append((bytes(self._loose), None))
+            self._loose = bytearray()
 
-    def _chunk(self, payload: bytes, index: list[bytes]) -> Iterator[list[Batch]]:
+    def _drain(self) -> Iterator[list[Batch]]:
+        """The batches of the run gathered so far, its segments decoded as one buffer."""
+        self._close_loose()
+        run, self._run, self._run_bytes = self._run, [], 0
+        if not run:
+            return
+        data = run[0][0] if len(run) == 1 else b"".join(d for d, _ in run)
+        yield from self._messages(data, _locate(run, np.frombuffer(data, dtype=np.uint8)))
+
+    def _chunk(self, payload: bytes, index: list[bytes]) -> None:
+        """A complete chunk record (and its message index records) joins the run."""
         chunk = Chunk.read(ReadDataStream(io.BytesIO(payload)))
+        if chunk.uncompressed_size > MAX_RECORD_BYTES:
+            raise McapError(f"a chunk of {chunk.uncompressed_size} bytes (uncompressed) declared, more than the "
+                            f"{MAX_RECORD_BYTES} this reader takes")
         data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
         if len(data) != chunk.uncompressed_size:
             raise McapError(f"chunk of {len(data)} bytes, {chunk.uncompressed_size} declared")
@@ -427,16 +587,16 @@ class _FileReader:
             raise McapError("chunk CRC mismatch")
         self.status.chunks += 1
         self.r.bytes_read += len(payload)
-        yield from self._messages(data, index)
+        self._run.append((data, index))
+        self._run_bytes += len(data)
 
-    def _messages(self, data: bytes, index: list[bytes] = ()) -> Iterator[list[Batch]]:
-        """The batches of the selected topics in ``data`` (a chunk's records).
+    def _messages(self, data: bytes, located: tuple[np.ndarray, ...]) -> Iterator[list[Batch]]:
+        """The batches of the selected topics in ``data`` (records of chunks and top-level messages).
 
-        Messages listed by the chunk's message ``index`` records are located with numpy; whatever
-        the index does not cover (schema and channel records, messages of an index cut off) is
-        walked record by record."""
-        raw = np.frombuffer(data, dtype=np.uint8)
-        offsets, cid_arr, len_arr, time_arr = _indexed(raw, index)
+        ``located``: offsets, channel ids, record lengths and log times of the messages that the
+        chunks' message index records list (``_locate``); whatever they do not cover (schema and
+        channel records, messages of an index cut off) is walked record by record."""
+        offsets, cid_arr, len_arr, time_arr = located
         start_arr = offsets + _HEAD.size + _MESSAGE_HEAD_SIZE
         len_arr = len_arr - _MESSAGE_HEAD_SIZE
         ends = start_arr + len_arr
@@ -474,7 +634,7 @@ class _FileReader:
             if self.message_compressed:
                 buf, s, n = _decompress_messages(data, s, n)
             try:
-                columns = ch.program.decode(buf, s, n, ch.fields)
+                columns = Columns(ch.program.decode(buf, s, n, ch.fields), self.path, ch.topic, ch.msgtype)
             except (DecodeError, Unsupported) as exc:
                 raise BagError(self.path, f"topic {ch.topic} ({ch.msgtype}): cannot decode: {exc}") from None
             batches.append(Batch(ch.topic, ch.msgtype, t, columns))
@@ -649,40 +809,51 @@ def _summary_topics(path: Path) -> dict[str, str]:
     return topics
 
 
-def _indexed(raw: np.ndarray, index: list[bytes]) -> tuple[np.ndarray, ...]:
-    """Offsets (sorted), channel ids, record lengths and log times of the message records that a
-    chunk's message index records list and that really are there (empty when the index is absent
-    or does not match the chunk)."""
-    none = tuple(np.zeros(0, dtype=np.int64) for _ in range(4))
-    if not index:
-        return none
-    offs, cids, times = [], [], []
-    for payload in index:
-        if len(payload) < 6:
-            return none
-        cid, n_bytes = struct.unpack_from("<HI", payload, 0)
-        if n_bytes % 16 or 6 + n_bytes > len(payload):
-            return none
-        entries = np.frombuffer(payload, dtype="<u8", count=n_bytes // 8, offset=6).reshape(-1, 2)
-        times.append(entries[:, 0].astype(np.int64))
-        offs.append(entries[:, 1].astype(np.int64))
-        cids.append(np.full(entries.shape[0], cid, dtype=np.int64))
-    offsets = np.concatenate(offs)
-    order = np.argsort(offsets, kind="stable")
-    offsets, cid_arr, time_arr = offsets[order], np.concatenate(cids)[order], np.concatenate(times)[order]
-    size = raw.size
-    if offsets.size == 0:
-        return none
+_NOT_LOCATED = tuple(np.zeros(0, dtype=np.int64) for _ in range(4))
+
+
+def _locate(run: list[tuple[bytes, list[bytes] | None]], raw: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Offsets in ``raw`` (the run's segments one after the other; sorted), channel ids, record
+    lengths and log times of the message records that the chunks' message index records list and
+    that really are there; empty when an index does not match its chunk (the run is walked then)."""
+    offs, times, cids, counts, bases, sizes = [], [], [], [], [], []
+    base = 0
+    for data, index in run:
+        for payload in index or ():
+            if len(payload) < 6:
+                return _NOT_LOCATED
+            cid, n_bytes = struct.unpack_from("<HI", payload, 0)
+            if n_bytes % 16 or 6 + n_bytes > len(payload):
+                return _NOT_LOCATED
+            entries = np.frombuffer(payload, dtype="<u8", count=n_bytes // 8, offset=6)
+            times.append(entries[0::2])
+            offs.append(entries[1::2])
+            cids.append(cid)
+            counts.append(n_bytes // 16)
+            bases.append(base)
+            sizes.append(len(data))
+        base += len(data)
+    if not offs or not sum(counts):
+        return _NOT_LOCATED
     head = _HEAD.size + _MESSAGE_HEAD_SIZE
-    if offsets[0] < 0 or offsets[-1] + head > size:
-        return none
-    lengths = _gather(raw, offsets + 1, "<u8").astype(np.int64)
-    ends = offsets + _HEAD.size + lengths
-    ok = ((raw[offsets] == Opcode.MESSAGE) & (lengths >= _MESSAGE_HEAD_SIZE) & (ends <= size)
+    relative = np.concatenate(offs).astype(np.int64)  # beyond 2**63: negative
+    if ((relative < 0) | (relative > np.repeat(np.array(sizes, np.int64) - head, counts))).any():
+        return _NOT_LOCATED  # not inside its own chunk
+    offsets = relative + np.repeat(np.array(bases, np.int64), counts)
+    order = np.argsort(offsets, kind="stable")
+    offsets = offsets[order]
+    cid_arr = np.repeat(np.array(cids, np.int64), counts)[order]
+    time_arr = np.concatenate(times).astype(np.int64)[order]
+    lengths = _gather(raw, offsets + 1, "<u8")
+    ok = ((raw[offsets] == Opcode.MESSAGE) & (lengths >= _MESSAGE_HEAD_SIZE)
+          & (lengths <= (raw.size - _HEAD.size - offsets).astype(np.uint64))
           & (_gather(raw, offsets + _HEAD.size, "<u2").astype(np.int64) == cid_arr))
-    ok[:-1] &= ends[:-1] <= offsets[1:]
     if not ok.all():
-        return none
+        return _NOT_LOCATED
+    lengths = lengths.astype(np.int64)
+    ends = offsets + _HEAD.size + lengths
+    if (ends[:-1] > offsets[1:]).any():
+        return _NOT_LOCATED
     return offsets, cid_arr, lengths, time_arr
 
 
@@ -725,6 +896,24 @@ def _skip(stream, n: int) -> None:
         n -= len(step)
 
 
+class _ZstdStream:
+    """A zstd-compressed file read as a stream: corrupt data raises McapError (damage), not ZstdError."""
+
+    def __init__(self, reader):
+        self._reader = reader
+
+    def read(self, n: int) -> bytes:
+        import zstandard
+
+        try:
+            return self._reader.read(n)
+        except zstandard.ZstdError as exc:
+            raise McapError(f"zstd data does not decompress: {exc}") from None
+
+    def seekable(self) -> bool:
+        return False
+
+
 def _opcode_name(op: int) -> str:
     try:
         return Opcode(op).name.lower().replace("_", " ")
@@ -733,31 +922,51 @@ def _opcode_name(op: int) -> str:
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    """A chunk's records, decompressed; McapError when they do not come out as ``size`` bytes."""
     if compression == "":
         return data
     if compression == "zstd":
-        import zstandard
-
-        try:
-            return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-        except zstandard.ZstdError as exc:
-            raise McapError(f"zstd chunk does not decompress: {exc}") from None
+        return _unzstd(data, size)
     if compression == "lz4":
         import lz4.frame
 
+        d = lz4.frame.LZ4FrameDecompressor()
         try:
-            return lz4.frame.decompress(data)
+            out = d.decompress(data, max_length=size)
         except RuntimeError as exc:
             raise McapError(f"lz4 chunk does not decompress: {exc}") from None
+        if not d.eof:
+            raise McapError(f"lz4 chunk does not end within its declared {size} bytes")
+        return out
     raise McapError(f"unsupported chunk compression {compression!r}")
+
+
+def _unzstd(data: bytes, limit: int) -> bytes:
+    """zstd-compressed ``data`` decompressed, at most ``limit`` bytes; McapError for a frame that does
+    not decompress or says or gives more (nothing larger than ``limit`` is allocated)."""
+    import zstandard
+
+    try:
+        size = zstandard.frame_content_size(data)
+        if size > limit:
+            raise McapError(f"zstd frame of {size} bytes, more than the {limit} expected")
+        if size >= 0:
+            return zstandard.ZstdDecompressor().decompress(data)
+        reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data), read_across_frames=True)
+        parts, total = [], 0
+        while part := reader.read(min(1 << 20, limit + 1 - total) or 1):
+            parts.append(part)
+            total += len(part)
+            if total > limit:
+                raise McapError(f"zstd data of more than the {limit} bytes expected")
+        return b"".join(parts)
+    except zstandard.ZstdError as exc:
+        raise McapError(f"zstd data does not decompress: {exc}") from None
 
 
 def _decompress_messages(data: bytes, starts: np.ndarray, lengths: np.ndarray):
     """rosbag2 per-message zstd compression: the decompressed messages packed into one buffer."""
-    import zstandard
-
-    d = zstandard.ZstdDecompressor()
-    parts = [d.decompress(data[s:s + n]) for s, n in zip(starts.tolist(), lengths.tolist())]
+    parts = [_unzstd(data[s:s + n], MAX_RECORD_BYTES) for s, n in zip(starts.tolist(), lengths.tolist())]
     sizes = np.array([len(p) for p in parts], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
     return b"".join(parts), offsets, sizes

@@ -70,13 +70,17 @@ def law_failure_halt(status: np.ndarray) -> np.ndarray:
 
 
 MAX_ITERATIONS = 1_000_000
-"""Largest ``max_iterations`` and ``steady_iterations`` (docs/spec.md "Bounds of the inputs"): a million
-measurements is 8.7 hours of servoing at 32 Hz; the steady window is a ring of that many errors per episode."""
+"""Largest ``max_iterations`` (docs/spec.md "Bounds of the inputs"): a million measurements is 8.7 hours of
+servoing at 32 Hz, within the uint32 iteration fields of the episode messages."""
+MAX_STEADY_ITERATIONS = 10_000
+"""Largest ``steady_iterations`` (docs/spec.md "Bounds of the inputs"): the tracker keeps the last
+steady_iterations + 1 errors of every episode."""
 
 
 @dataclass(frozen=True)
 class HaltCriteria:
-    """Thresholds of the halt criteria, in pixels, metres and iterations (iterations at most ``MAX_ITERATIONS``)."""
+    """Thresholds of the halt criteria, in pixels, metres and iterations (steady_iterations at most
+    MAX_STEADY_ITERATIONS, max_iterations at most MAX_ITERATIONS)."""
 
     success_px: float = 1.0
     steady_iterations: int = 5
@@ -90,10 +94,14 @@ class HaltCriteria:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"HaltCriteria.{name} must be positive, got {v!r}")
-        for name in ("steady_iterations", "max_iterations"):
+        for name, most in (("steady_iterations", MAX_STEADY_ITERATIONS), ("max_iterations", MAX_ITERATIONS)):
             v = getattr(self, name)
-            if not (1 <= v <= MAX_ITERATIONS and int(v) == v):
-                raise ValueError(f"HaltCriteria.{name} must be an integer in [1, {MAX_ITERATIONS}], got {v!r}")
+            try:
+                ok = int(v) == v and 1 <= v <= most
+            except (OverflowError, ValueError, TypeError):
+                ok = False
+            if not ok:
+                raise ValueError(f"HaltCriteria.{name} must be an integer in 1..{most}, got {v!r}")
 
 
 def mean_point_error(f: np.ndarray, f_star: np.ndarray) -> np.ndarray:
