@@ -262,19 +262,19 @@ def _corner_errors(renderer, detector, poses):
     return np.concatenate(errors), statuses
 
 
-@pytest.mark.parametrize("appearance,median_max,worst_max", [
-    (Appearance(), 0.02, 0.1),
-    (NOISY, 0.06, 0.3),
+@pytest.mark.parametrize("appearance,n_poses,median_max,worst_max", [
+    (Appearance(), 150, 0.02, 0.1),
+    (NOISY, 60, 0.06, 0.3),  # a noisy image renders 4x slower: fewer poses keep the unit tier fast
 ], ids=["clean", "noise4-blur0.8"])
-def test_detected_corners_match_the_exact_projections_over_many_poses(appearance, median_max, worst_max,
+def test_detected_corners_match_the_exact_projections_over_many_poses(appearance, n_poses, median_max, worst_max,
                                                                       record_property):
     renderer = MarkerRenderer(appearance=appearance)
-    errors, statuses = _corner_errors(renderer, DETECTOR, POSES)
-    assert statuses == [DetectionStatus.OK] * len(POSES)
+    errors, statuses = _corner_errors(renderer, DETECTOR, POSES[:n_poses])
+    assert statuses == [DetectionStatus.OK] * n_poses
     median, worst = float(np.median(errors)), float(np.max(errors))
     record_property("median_corner_error_px", median)
     record_property("worst_corner_error_px", worst)
-    print(f"\n{len(POSES)} poses, {appearance}: corner error median {median:.4f} px, "
+    print(f"\n{n_poses} poses, {appearance}: corner error median {median:.4f} px, "
           f"p95 {np.percentile(errors, 95):.4f} px, worst {worst:.4f} px")
     assert median < median_max and worst < worst_max
 
