@@ -25,7 +25,8 @@ PACKAGES = {"ibvs_node": "vs_controllers", "vs25d_node": "vs_controllers", "kd_n
 CONTROLLERS = ("ibvs_node", "vs25d_node", "kd_node", "pcsh_node")
 SMALL_CAMERA = ["-p", "width:=64", "-p", "height:=64", "-p", "supersampling:=1", "-r", "image:=camera/image",
                 "-r", "camera_info:=camera/camera_info"]
-DETECTOR_ON_CAMERA = ["-r", "image:=camera/image", "-r", "camera_info:=camera/camera_info", "-r", "features:=camera/features"]
+DETECTOR_ON_CAMERA = ["-r", "image:=camera/image", "-r", "camera_info:=camera/camera_info", "-r", "features:=camera/features",
+                      "-p", "camera_info_qos:=latched"]
 
 
 def installed(name: str) -> Path:

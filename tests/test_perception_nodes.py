@@ -117,7 +117,7 @@ class Probe:
 
 
 def _detector(context, executor, nodes, **params):
-    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    overrides = [Parameter(k, value=v) for k, v in {"camera_info_qos": "latched", **params}.items()]
     node = DetectorNode(context=context, parameter_overrides=overrides)
     nodes.append(node)
     executor.add_node(node)

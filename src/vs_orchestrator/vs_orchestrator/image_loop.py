@@ -47,7 +47,7 @@ IMAGE_PATH = {
                     "remap": {"image": "camera/image", "camera_info": "camera/camera_info"}},
     "detector_node": {"package": "vs_perception", "executable": "detector_node",
                       "remap": {"image": "camera/image", "camera_info": "camera/camera_info"},
-                      "parameters": {"input_qos": "reliable"}},
+                      "parameters": {"input_qos": "reliable", "camera_info_qos": "latched"}},
 }
 """Node name -> what the image path adds or changes: package and executable of an added node, its
 topic remappings (from -> to) and parameters."""

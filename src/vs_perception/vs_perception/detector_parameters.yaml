@@ -59,10 +59,11 @@ input_qos:
   validation: {one_of: [sensor_data, reliable]}
 camera_info_qos:
   type: string
-  default: latched
+  default: sensor_data
   description: >-
-    QoS of the camera_info subscription: latched (reliable, transient local, depth 1: the node-graph
-    contract) or sensor_data (a driver that publishes camera_info with every frame, best effort).
+    QoS of the camera_info subscription: sensor_data (best effort, volatile: matches any publisher, for a
+    camera driver that publishes camera_info with every frame) or latched (reliable, transient local,
+    depth 1: a publisher that sends it once, as the simulator's camera_node does).
   validation: {one_of: [latched, sensor_data]}
 log_throttle_s:
   type: double
