@@ -80,24 +80,24 @@ def interaction_inputs(rng, size):
 
 def lstsq_inputs(rng, size, k):
     A = rng.normal(size=(size, 8, 6))
-    A[1, :, 5] = A[1, :, 0]  # rank deficient
+    A[1, :, 5] = A[1, :, 0]  # rank deficient: the SVD path
     A[2, 3, 1] = np.nan
     A[3, 0, 0] = np.inf
     A[4] = 0.0
-    A[5] *= 1e-200
-    A[7] *= 1e200  # A^T A overflows
-    A[9, :, 2] = A[9, :, 1] * (1.0 + 1e-12)  # nearly rank deficient
+    A[5] *= 1e-200  # A^T A underflows: the SVD path
+    A[7] *= 1e200  # A^T A overflows: the SVD path
+    A[9, :, 2] = A[9, :, 1] * (1.0 + 1e-12)  # nearly rank deficient: the SVD path
     b = rng.normal(size=(size, k, 8) if k else (size, 8))
     b[10, ..., 2] = np.nan
     return A, b
 
 
 def algorithms(rng):
-    """(name, function, inputs of 24 episodes with the batch axis first)."""
+    """(name, function, inputs of 24 episodes with the batch axis first, the first algorithm it runs)."""
     return [
-        ("interaction_matrix", interaction_matrix, interaction_inputs(rng, 24)),
-        ("lstsq, one rhs", lstsq, lstsq_inputs(rng, 24, 0)),
-        ("lstsq, two rhs", lstsq, lstsq_inputs(rng, 24, 2)),
+        ("interaction_matrix", interaction_matrix, interaction_inputs(rng, 24), "_interaction_rows"),
+        ("lstsq, one rhs", lstsq, lstsq_inputs(rng, 24, 0), "_normal_equations"),
+        ("lstsq, two rhs", lstsq, lstsq_inputs(rng, 24, 2), "_normal_equations"),
     ]
 
 
@@ -107,10 +107,10 @@ def as_list(out):
 
 @pytest.mark.parametrize("case", range(3))
 def test_every_small_batch_equals_its_rows_of_a_large_one_on_either_backend(case, monkeypatch, paths):
-    name, fn, inputs = algorithms(np.random.default_rng(20 + case))[case]
+    name, fn, inputs, first = algorithms(np.random.default_rng(20 + case))[case]
     hand_over = backends.FLOAT_BATCH
     many = as_list(fn(*inputs))
-    assert sum(n for (_, path), n in paths.items() if path == "Arrays") == 1
+    assert paths[first, "Arrays"] == 1 and not paths[first, "Floats"]
     for size in range(1, hand_over + 2):
         for start in (0, 5, 24 - size):
             rows = slice(start, start + size)
@@ -123,7 +123,7 @@ def test_every_small_batch_equals_its_rows_of_a_large_one_on_either_backend(case
         assert all(identical(a, b[:size]) for a, b in zip(small, many, strict=True)), (name, size)
     monkeypatch.setattr(backends, "FLOAT_BATCH", 24)
     assert all(identical(a, b) for a, b in zip(as_list(fn(*inputs)), many, strict=True)), name
-    floats = sum(n for (_, path), n in paths.items() if path == "Floats")
+    floats = paths[first, "Floats"]
     if name == "interaction_matrix":  # a batch with row 8's zero depth runs on arrays
         assert 0 < floats < 3 * hand_over + 1
     else:
@@ -142,11 +142,12 @@ def test_a_zero_depth_runs_its_call_on_arrays_and_gives_inf(paths):
 def test_lstsq_on_floats_flags_what_the_arrays_flag(paths):
     A, b = lstsq_inputs(np.random.default_rng(5), 12, 0)
     x, ok = lstsq(A, b)
-    # rank deficient (1, 9), not finite (2, 3, 10), zero (4), A^T A under- or overflowing (5, 7)
-    np.testing.assert_array_equal(np.flatnonzero(~ok), [1, 2, 3, 4, 5, 7, 9, 10])
+    # not finite (2, 3, 10), zero (4); the rank-deficient and under- or overflowing ones are solved
+    np.testing.assert_array_equal(np.flatnonzero(~ok), [2, 3, 4, 10])
     assert (x[~ok] == 0.0).all()
     np.testing.assert_allclose(x[ok], np.einsum("bij,bj->bi", np.linalg.pinv(A[ok]), b[ok]), rtol=1e-9, atol=1e-12)
+    assert paths["_svd_solve", "Floats"] == 1  # the five finite ones off the fast path (1, 4, 5, 7, 9), as one batch
     x_one, ok_one = zip(*(lstsq(A[i], b[i]) for i in range(12)))
-    assert paths["_lstsq", "Floats"] == 12
+    assert paths["_normal_equations", "Floats"] == 12 and paths["_svd_solve", "Floats"] == 1 + 5
     np.testing.assert_array_equal(ok_one, ok)
     assert all(identical(a, x[i]) for i, a in enumerate(x_one))

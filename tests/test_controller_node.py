@@ -235,9 +235,9 @@ def test_malformed_input_gives_zero_twist_status_and_one_log_line(harness, metho
 
 
 def test_law_failure_gives_zero_twist_and_the_law_status(harness):
-    h = harness(method="ibvs")
+    h = harness(method="pcsh")
     x = np.full(4, 10.0)
-    twist, status = h.send(x, x, np.ones(4))  # four identical points: L has rank 2
+    twist, status = h.send(x, x, np.ones(4))  # four identical points: a polygon of no area
     assert status.code == ControllerStatus.LAW_FAILURE
     assert status.law_status == control.LawStatus.SINGULAR_JACOBIAN
     assert np.array_equal(twist, np.zeros(6))

@@ -66,16 +66,43 @@ def test_ibvs_fails_at_180_degrees_with_true_depth():
     assert r.final_error_true_px[0] > 10.0
 
 
-def test_law_failure_halts_with_its_own_reason_never_nan():
-    """All points at one pixel: L has rank 3, the law reports a singular Jacobian."""
+def test_a_rank_deficient_jacobian_moves_along_what_it_spans():
+    """Four points at one pixel: L has rank 2. The law is the pseudo-inverse's, not a failure (the defect
+    this guards: such a matrix halted the episode as singular_jacobian)."""
     goal = control.Goal(np.zeros((4, 2)) + [[0, 0], [1e-12, 0], [0, 1e-12], [0, 0]], np.ones(4))
-    law = control.IBVS(goal, np.ones(6))
-    out = law(np.zeros((1, 4, 2)), np.ones((1, 4)))
+    law = control.IBVS(goal, np.full(6, 0.5))
+    f, z = np.full((1, 4, 2), 5.0), np.ones((1, 4))
+    out = law(f, z)
+    L = control.interaction(goal, f, z, "current")[0]
+    assert np.linalg.matrix_rank(L) == 2
+    assert out.status[0] == control.LawStatus.OK
+    np.testing.assert_allclose(out.twist[0], -0.5 * np.linalg.pinv(L) @ control.point_error(f, goal.features)[0],
+                               rtol=1e-12, atol=1e-15)
+
+
+def test_ibvs_with_the_mean_matrix_converges_on_t1_90_where_that_matrix_is_rank_deficient():
+    """At 90 deg the mean of L at f and at f* has rank 4 (a peer with numpy's pinv converges there);
+    the law turns the camera about its optical axis and never translates it."""
+    law = control.IBVS(GOAL, gains.load_gains("ibvs"), "mean")
+    start = tasks.start_pose("t1", np.array([90.0]))
+    f = engine.measure(SCENE, start, np.zeros((1, 4, 2))).f_true
+    s = np.linalg.svd(control.interaction(GOAL, f, np.full((1, 4), 1.4), "mean")[0], compute_uv=False)
+    assert s[4] / s[0] < 1e-15
+    r = engine.run(law, start, 0, 0.0, "true", SCENE)
+    assert r.halt[0] == Halt.SUCCESS and r.iterations[0] < 50
+    assert r.max_camera_excursion_m[0] < 1e-9
+
+
+def test_law_failure_halts_with_its_own_reason_never_nan():
+    """A depth that is not finite: L is not finite, the law reports a singular Jacobian, twist 0."""
+    law = control.IBVS(GOAL, gains.load_gains("ibvs"))
+    f = GOAL.features[None] + 3.0
+    out = law(f, np.array([[1.4, np.nan, 1.4, 1.4]]))
     assert out.status[0] == control.LawStatus.SINGULAR_JACOBIAN
     assert np.all(out.twist == 0)
 
 
-def test_lstsq_equals_the_pseudo_inverse_and_flags_rank_deficiency():
+def test_lstsq_equals_the_pseudo_inverse_and_flags_non_finite_input():
     rng = np.random.default_rng(0)
     A = rng.normal(size=(300, 8, 6))
     b = rng.normal(size=(300, 8))
@@ -85,8 +112,9 @@ def test_lstsq_equals_the_pseudo_inverse_and_flags_rank_deficiency():
     A[5, :, 2] = A[5, :, 0]
     A[6] = np.nan
     x, ok = lstsq(A, b)
-    assert not ok[5] and not ok[6] and ok[[0, 4, 7]].all()
-    assert np.all(np.isfinite(x))
+    assert ok[5] and not ok[6] and ok[[0, 4, 7]].all()
+    np.testing.assert_allclose(x[5], np.linalg.pinv(A[5]) @ b[5], atol=1e-9)
+    assert np.all(np.isfinite(x)) and np.all(x[6] == 0)
 
 
 @pytest.mark.parametrize("k", [None, 2])
@@ -94,14 +122,14 @@ def test_lstsq_on_one_episode_is_its_row_of_a_batch_bit_for_bit(k):
     """A node's call (batch (1,) or ()) takes the Python-float path; it must be the vector path's result."""
     rng = np.random.default_rng(1)
     A = rng.normal(size=(40, 8, 6)) * rng.choice([1e-3, 1.0, 1e3], size=(40, 1, 1))
-    A[3, :, 4] = A[3, :, 1]  # rank deficient
+    A[3, :, 4] = A[3, :, 1]  # rank deficient: the SVD path
     A[4, 0, 0] = np.nan
     A[5] = 0.0
     b = rng.normal(size=(40, 8) if k is None else (40, k, 8))
     b[6] = np.inf
     with np.errstate(invalid="ignore"):  # inf - inf in the normal equations of the inf and NaN cases
         x, ok = lstsq(A, b)
-    assert not ok[3:7].any() and ok[[0, 1, 2, 7]].all()
+    assert ok[3] and not ok[4:7].any() and ok[[0, 1, 2, 7]].all()  # rank deficient is solved
     for i in range(len(A)):
         x1, ok1 = lstsq(A[i:i + 1], b[i:i + 1])
         x0, ok0 = lstsq(A[i], b[i])

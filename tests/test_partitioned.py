@@ -131,10 +131,16 @@ def test_pcsh_goal_interaction_keeps_the_camera_still_on_t1():
     assert np.all(r.max_camera_excursion_m < 1e-3)
 
 
-def test_pcsh_mean_interaction_is_singular_at_90_deg():
-    """The mean of L_xy at f and at f* loses rank when the image is turned by 90 degrees."""
+def test_pcsh_mean_interaction_is_rank_deficient_at_90_deg_and_still_converges():
+    """The mean of L_xy at f and at f* loses rank when the image is turned by 90 degrees; its
+    pseudo-inverse moves the camera along what it spans (this halted as singular_jacobian at k = 0)."""
+    start = tasks.start_pose("t1", np.array([90.0]))
+    f = engine.measure(SCENE, start, np.zeros((1, 4, 2))).f_true
+    L_xy = control.interaction(GOAL, f, np.full((1, 4), 1.4), "mean")[0][:, control.PCSH_XY]
+    s = np.linalg.svd(L_xy, compute_uv=False)
+    assert s[-1] / s[0] < 1e-15
     r = run("pcsh", "t1", [90.0], interaction="mean")
-    assert r.halt[0] == Halt.SINGULAR_JACOBIAN and r.iterations[0] == 0
+    assert r.halt[0] == Halt.SUCCESS
 
 
 def test_pcsh_drift_vanishes_with_a_larger_target_in_the_image():

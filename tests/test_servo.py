@@ -205,9 +205,9 @@ def test_features_stamped_ahead_of_the_clock_are_stale_and_other_clocks_are_name
 
 
 def test_law_failure_gives_zero_twist_and_the_law_status():
-    servo = ready_servo("ibvs")
+    servo = ready_servo("pcsh")
     x = np.full(4, 10.0)
-    d = servo.decide(Features(T0_NS, "", 0, 0, x, x, np.ones(4)), T0_NS)  # four identical points: L has rank 2
+    d = servo.decide(Features(T0_NS, "", 0, 0, x, x, np.ones(4)), T0_NS)  # four identical points: no area
     assert d.code == ControllerStatus.LAW_FAILURE and d.law_status == control.LawStatus.SINGULAR_JACOBIAN
     assert d.message == "singular_jacobian" and np.array_equal(d.twist, np.zeros(6))
 

@@ -1,8 +1,12 @@
-"""Small batched linear algebra, written elementwise over the batch.
+"""The Moore-Penrose pseudo-inverse solve of the control laws, batched over episodes.
 
-Each episode's result is computed by the same sequence of floating-point operations whatever the
-batch size and backend (vs_core.backends), so a batch of one equals its slice of a batch of many,
-bit for bit, and it is several times faster than LAPACK called once per small matrix.
+``lstsq`` returns ``x = A^+ b`` (docs/spec.md "Pseudo-inverse"), the paper's ``J^+ e`` (eq. 3).
+Most episodes take the fast path, a Cholesky factorisation of the normal equations written
+elementwise over the batch (several times faster than LAPACK called once per small matrix); the
+few whose matrix is rank deficient or poorly conditioned take an exact pseudo-inverse from
+LAPACK's SVD, one matrix at a time. Either way each episode's result is computed by the same
+sequence of floating-point operations whatever its batch and backend (vs_core.backends), so a
+batch of one equals its row of a batch of many, bit for bit.
 """
 
 from __future__ import annotations
@@ -11,36 +15,76 @@ import numpy as np
 
 from vs_core import backends
 
-RCOND = 1e-10
-"""A Cholesky pivot below RCOND times the largest diagonal of A^T A flags rank deficiency."""
+PINV_RCOND = 1e-15
+"""Singular values at or below PINV_RCOND times the largest are dropped (numpy.linalg.pinv's default)."""
+
+CONDITION_LIMIT = 1e10
+"""The fast path answers where ``trace(A^T A) trace((A^T A)^-1)``, an upper bound of the condition
+number of A^T A, is below CONDITION_LIMIT: then A has full column rank and a condition number
+below 1e5, and the normal equations lose at most about 6 of the 16 digits."""
+
+_PIVOT_FLOOR = 1e-10
+"""A Cholesky pivot of A^T A at or below _PIVOT_FLOOR times its largest diagonal entry leaves
+the fast path before the bound is computed (its square root would be meaningless)."""
+
+_NORMAL_SCALE = float(np.finfo(np.float64).tiny) / _PIVOT_FLOOR
+"""The fast path also needs the largest diagonal of A^T A above this: pivots compared with
+_PIVOT_FLOOR times it are then normal numbers, not subnormals that lost their precision."""
 
 
-def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = RCOND) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares solutions x (..., n) of A x = b for A (..., m, n), b (..., m), m >= n.
+def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = PINV_RCOND) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-norm least-squares solutions x = A^+ b (..., n) for A (..., m, n), b (..., m).
 
-    b may also hold k right-hand sides as (..., k, m), giving x (..., k, n) from one
-    factorisation. Cholesky factorisation of the normal equations, i.e. ``x = A^+ b`` for A of
-    full column rank. Returns ``(x, ok)``; where ``ok`` (...) is False, A is rank deficient
-    (relative pivot below ``rcond``) or not finite, and x is 0 there, never NaN.
+    A^+ is the Moore-Penrose pseudo-inverse with the singular values at or below ``rcond`` times
+    the largest dropped, as ``numpy.linalg.pinv(A, rcond)``: a rank-deficient A is solved along
+    the directions it has. b may also hold k right-hand sides as (..., k, m), giving x (..., k, n).
+    Returns ``(x, ok)``; ``ok`` (...) is False, and x is 0 there (never NaN), where A or b is not
+    finite, where A^+ is zero (A = 0) while b is not, or where x overflows.
     """
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
-    if A.ndim < 2 or A.shape[-2] < A.shape[-1]:
-        raise ValueError(f"A must have shape (..., m, n) with m >= n, got {A.shape}")
+    if A.ndim < 2 or 0 in A.shape[-2:]:
+        raise ValueError(f"A must have shape (..., m, n) with m, n >= 1, got {A.shape}")
     if b.shape[-1:] != A.shape[-2:-1]:
         raise ValueError(f"b must have shape (..., {A.shape[-2]}) to match A {A.shape}, got {b.shape}")
+    if not (np.isfinite(rcond) and 0.0 <= rcond < 1.0):
+        raise ValueError(f"rcond must be in [0, 1), got {rcond!r}")
     multi = b.ndim == A.ndim
     if not multi:
         b = b[..., None, :]
     batch = np.broadcast_shapes(A.shape[:-2], b.shape[:-2])
-    xp, (x, ok) = backends.run(_lstsq, batch, [(A, 2), (b, 2)], rcond)
-    x, ok = xp.pack(x), xp.pack(ok, bool)
+    if A.shape[-2] >= A.shape[-1]:
+        xp, (x, fast) = backends.run(_normal_equations, batch, [(A, 2), (b, 2)])
+        x, fast = xp.pack(x), xp.pack(fast, bool)
+        fast &= np.isfinite(x).all(axis=(-2, -1))
+    else:  # wide: A^T A is singular
+        x, fast = np.zeros(batch + b.shape[-2:-1] + A.shape[-1:]), np.zeros(batch, bool)
+    ok = fast.copy()
+    if not fast.all():
+        _pseudo_inverse_where(~fast, A, b, batch, rcond, x, ok)
     return (x if multi else x[..., 0, :]), ok
 
 
-def _lstsq(xp, A: list, b: list, rcond: float) -> tuple[list, object]:
-    """``lstsq`` on trees (vs_core.backends): A as m rows of n, b as k right-hand sides of m ->
-    (x as k solutions of n, ok)."""
+def _pseudo_inverse_where(where, A, b, batch, rcond, x, ok):
+    """x and ok, in place, where ``where`` (batch): A^+ b from the SVD of each finite A."""
+    flat = (-1,)
+    x, ok, where = x.reshape(flat + x.shape[len(batch):]), ok.reshape(flat), where.reshape(flat)
+    A = np.broadcast_to(A, batch + A.shape[-2:]).reshape(flat + A.shape[-2:])
+    b = np.broadcast_to(b, batch + b.shape[-2:]).reshape(flat + b.shape[-2:])
+    finite = np.isfinite(A[where]).all(axis=(-2, -1)) & np.isfinite(b[where]).all(axis=(-2, -1))
+    todo = np.flatnonzero(where)[finite]
+    x[where] = 0.0
+    ok[where] = False
+    if todo.size:
+        u, s, vt = np.linalg.svd(A[todo], full_matrices=False)  # LAPACK, one matrix at a time
+        xp, (x_svd, finite) = backends.run(_svd_solve, todo.shape, [(u, 2), (s, 1), (vt, 2), (b[todo], 2)], rcond)
+        moves = (s[:, 0] > 0.0) | (b[todo] == 0.0).all(axis=(-2, -1))  # A = 0 gives no motion
+        x[todo], ok[todo] = xp.pack(x_svd), xp.pack(finite, bool) & moves
+
+
+def _normal_equations(xp, A: list, b: list) -> tuple[list, object]:
+    """The fast path on trees (vs_core.backends): A as m rows of n, b as k right-hand sides of m ->
+    (x as k solutions of n, fast); where not ``fast`` the caller takes the SVD path."""
     cols = [list(c) for c in zip(*A)]
     n = len(cols)
     M = [[_dot(cols[i], cols[j]) if j <= i else None for j in range(n)] for i in range(n)]
@@ -49,10 +93,41 @@ def _lstsq(xp, A: list, b: list, rcond: float) -> tuple[list, object]:
     scale = diagonal[0]
     for d in diagonal[1:]:
         scale = xp.maximum(scale, d)
-    ok = xp.all_finite(diagonal) & (scale > 0.0) & xp.all_finite(v for rhs in y for v in rhs)
-    L, ok = _cholesky(xp, M, ok, rcond * xp.where(ok, scale, 1.0))
+    fast = xp.all_finite(diagonal) & (scale > _NORMAL_SCALE) & xp.all_finite(v for rhs in y for v in rhs)
+    L, fast = _cholesky(xp, M, fast, _PIVOT_FLOOR * xp.where(fast, scale, 1.0))
+    fast = fast & (_sum(diagonal) * _trace_of_inverse(L) < CONDITION_LIMIT)
     zero = [0.0] * n
-    return [xp.where(ok, _substitute(L, rhs), zero) for rhs in y], ok
+    return [xp.where(fast, _substitute(L, rhs), zero) for rhs in y], fast
+
+
+def _trace_of_inverse(L):
+    """trace((L L^T)^-1), the squared Frobenius norm of L^-1 (L lower triangular, nested lists)."""
+    n = len(L)
+    squares = []
+    for j in range(n):
+        column = [1.0 / L[j][j]]  # W = L^-1, column j from row j down
+        for i in range(j + 1, n):
+            s = L[i][j] * column[0]
+            for k in range(j + 1, i):
+                s = s + L[i][k] * column[k - j]
+            column.append(-s / L[i][i])
+        squares.extend(w * w for w in column)
+    return _sum(squares)
+
+
+def _svd_solve(xp, u: list, s: list, vt: list, b: list, rcond: float) -> tuple[list, object]:
+    """A^+ b on trees from A = U diag(s) V^T: u as m rows of r, s the r singular values in
+    descending order, vt as r rows of n, b as k right-hand sides of m -> (x as k solutions of n,
+    finite); x is 0 where not finite."""
+    u_cols = [list(c) for c in zip(*u)]
+    kept = [s_i > rcond * s[0] for s_i in s]
+    inverse = [xp.where(k, 1.0 / xp.where(k, s_i, 1.0), 0.0) for k, s_i in zip(kept, s)]
+    x = []
+    for rhs in b:
+        c = [_dot(u_i, rhs) * inv for u_i, inv in zip(u_cols, inverse)]
+        x.append([_dot(column, c) for column in zip(*vt)])
+    finite = xp.all_finite(v for solution in x for v in solution)
+    return xp.where(finite, x, [[0.0] * len(vt[0])] * len(b)), finite
 
 
 def _cholesky(xp, M, ok, floor):
@@ -90,6 +165,14 @@ def _substitute(L, y):
             s = s - L[k][i] * x[k]
         x[i] = s / L[i][i]
     return x
+
+
+def _sum(xs: list):
+    """Sequential sum of the list ``xs``."""
+    s = xs[0]
+    for x in xs[1:]:
+        s = s + x
+    return s
 
 
 def _dot(a: list, b: list):
