@@ -7,6 +7,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -65,6 +66,42 @@ def test_episode_bad_values_exit_2(capsys, argv, needle):
     assert code == 2 and needle in err and out == ""
 
 
+def test_episode_gains_run_the_law_and_are_echoed(capsys, tmp_path):
+    """--gains G (every DOF), six values or a gains file: the JSON row carries them, and its metrics are
+    the engine's with exactly those gains."""
+    from vs_core import control, engine, gains, tasks
+    from vs_core.engine import GAIN_COLUMNS
+    from vs_core.scene import Scene
+
+    table = tmp_path / "g.yaml"
+    table.write_text(yaml.safe_dump({"ibvs": dict(zip(gains.DOFS, [0.1, 0.1, 0.2, 0.3, 0.3, 0.15]))}))
+    for option, values in (("0.1", [0.1] * 6), ("0.1,0.1,0.2,0.3,0.3,0.15", [0.1, 0.1, 0.2, 0.3, 0.3, 0.15]),
+                           (str(table), [0.1, 0.1, 0.2, 0.3, 0.3, 0.15])):
+        code, out, err = run_cli(capsys, "episode", "--method", "ibvs", "--task", "t1", "--value", "90",
+                                 "--interaction", "mean", "--gains", option, "--json")
+        assert code == 0, err
+        row = json.loads(out)
+        assert [row[c] for c in GAIN_COLUMNS] == values
+        law = control.IBVS(engine.scene_goal(Scene()), np.array(values), "mean")
+        expected = engine.run(law, tasks.start_pose("t1", np.array([90.0])), 0, 0.0, "true").row(0)
+        assert {k: row[k] for k in expected} == expected
+    code, out, _ = run_cli(capsys, "episode", "--method", "ibvs", "--task", "t1", "--value", "90", "--gains", "0.2")
+    assert "gains (Tx, Ty, Tz, wx, wy, wz): 0.2, 0.2, 0.2, 0.2, 0.2, 0.2 per iteration" in out
+
+
+@pytest.mark.parametrize("option,needle", [
+    ("3", "--gains: 3.0 is outside [0, 2] per iteration"),
+    ("0", "--gains: 0 on every DOF never moves the camera"),
+    ("0.1,0.2", "--gains: 2 values [0.1, 0.2]; expected a number, six numbers (Tx, Ty, Tz, wx, wy, wz) or a gains file"),
+    ("0.1,x,0.1,0.1,0.1,0.1", "--gains 0.1,x,0.1,0.1,0.1,0.1: expected one number, six numbers separated by commas"),
+    ("0.1,0.1,0.1,0.1,0.1,-1", "--gains: gain wz = -1.0 is outside [0, 2]"),
+    ("nosuch.yaml", "--gains: 'nosuch.yaml' is no file"),
+])
+def test_episode_bad_gains_exit_2_naming_what_is_allowed(capsys, option, needle):
+    code, out, err = run_cli(capsys, "episode", "--method", "ibvs", "--task", "t1", "--value", "30", "--gains", option)
+    assert code == 2 and needle in err and out == "", err
+
+
 @pytest.mark.parametrize("argv", [["--method", "magic"], ["--task", "t9"]])
 def test_episode_unknown_choice_exit_2_naming_allowed_values(capsys, argv):
     base = {"--method": "ibvs", "--task": "t1", "--value": "30"}
@@ -106,6 +143,23 @@ def test_sweep_writes_results_config_and_versions(tmp_path, capsys):
     assert repr(json.loads(ep)["final_error_px"]) == r["final_error_px"]
 
 
+def test_sweep_with_config_gains_runs_and_echoes_them(tmp_path, capsys):
+    from vs_core import gains
+    from vs_core.engine import GAIN_COLUMNS
+
+    out = tmp_path / "out"
+    cfg = {**SMALL, "gains": [0.1, 0.1, 0.2, 0.3, 0.3, 0.15]}
+    code, _, err = run_cli(capsys, "sweep", "--config", str(write_config(tmp_path, cfg)), "--out", str(out),
+                           "--no-report")
+    assert code == 0, err
+    with (out / "results.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert {tuple(float(r[c]) for c in GAIN_COLUMNS) for r in rows} == {(0.1, 0.1, 0.2, 0.3, 0.3, 0.15)}
+    assert yaml.safe_load((out / "config.yaml").read_text())["gains"] == cfg["gains"]
+    assert list(gains.load_gains("ibvs", out / "gains.yaml")) == cfg["gains"]
+    assert json.loads((out / "versions.json").read_text())["gains_file"] == str((out / "gains.yaml").resolve())
+
+
 @pytest.mark.parametrize("change,needle", [
     ({"methods": ["ibvs", "warp"]}, "methods[1]: 'warp' is not allowed; allowed: ibvs"),
     ({"tasks": {"t1": [10]}}, "tasks.t1[0]: 10 is outside [30, 210]"),
@@ -114,6 +168,8 @@ def test_sweep_writes_results_config_and_versions(tmp_path, capsys):
     ({"trials": 0}, "trials: 0 is outside"),
     ({"noise_px": "lots"}, "noise_px: expected a non-empty list"),
     ({"colour": "red"}, "unknown field(s) colour"),
+    ({"gains": 5}, "gains: 5.0 is outside [0, 2] per iteration"),
+    ({"gains": "uniform"}, "gains: 'uniform' is no file"),
 ])
 def test_sweep_bad_config_exit_2_and_no_results(tmp_path, capsys, change, needle):
     out = tmp_path / "out"

@@ -225,3 +225,22 @@ def test_ablations_rerun_the_cells_of_the_failing_claims_and_resume(tmp_path):
     # A rerun resumes the stored ablation: nothing runs again.
     sweep.run_ablations(cfg, tmp_path, results, workers=1, progress=False, log=quiet)
     assert len(sweep.Store(where).runs()) == 1
+    # restart runs it afresh (--restart resumed the ablations, so a code change left them stale)
+    sweep.run_ablations(cfg, tmp_path, results, workers=1, progress=False, restart=True, log=quiet)
+    assert [r["episodes_run"] for r in sweep.Store(where).runs()] == [len(episodes)]
+
+
+def test_an_ablation_with_its_own_gains_runs_with_them_and_others_with_the_sweeps(tmp_path):
+    from vs_core.engine import GAIN_COLUMNS
+
+    cfg = config(ablations={"slow": {"gains": 0.05, "trials": 1}, "goal_L": {"interaction": "goal", "trials": 1}})
+    results = sweep.run_sweep(cfg, tmp_path, workers=1, progress=False, log=quiet).results
+    base = sweep.write_gains(tmp_path / "base", [0.1, 0.1, 0.2, 0.3, 0.3, 0.15], cfg.methods)
+    pairs = sweep.run_ablations(cfg, tmp_path, results, workers=1, progress=False, gains_path=base, log=quiet)
+    assert pairs
+    slow = tables.read_results(tmp_path / stored.ABLATIONS / "slow")
+    goal = tables.read_results(tmp_path / stored.ABLATIONS / "goal_L")
+    assert (slow[list(GAIN_COLUMNS)] == 0.05).all().all()
+    assert (goal[list(GAIN_COLUMNS)].to_numpy() == [0.1, 0.1, 0.2, 0.3, 0.3, 0.15]).all()
+    assert stored.AblationInfo.read(tmp_path / stored.ABLATIONS / "slow").change == \
+        "one gain 0.05 on every DOF of every method"

@@ -4,8 +4,14 @@ from pathlib import Path
 
 import pytest
 
-from vs_core import control
-from vs_orchestrator.config import ConfigError, load, parse
+import numpy as np
+import yaml
+
+from vs_core import control, gains
+from vs_core.engine import GAIN_COLUMNS, RESULT_COLUMNS
+from vs_core.halt import HaltCriteria
+from vs_orchestrator import batch, sweep
+from vs_orchestrator.config import GAIN_LIMIT, ConfigError, Episode, gains_table, load, parse, parse_gains
 
 pytestmark = pytest.mark.unit
 
@@ -45,7 +51,8 @@ def test_ablation_derives_a_config_and_round_trips():
     ({"a": {"colour": 1}}, "ablations.a: expected a non-empty mapping of interaction, scene, gains, trials"),
     ({"a/b": {"trials": 2}}, "must be letters, digits"),
     ({"a": {"scene": {"target_size_m": -1}}}, "ablations.a.scene.target_size_m: -1 is outside"),
-    ({"a": {"gains": "fast"}}, "ablations.a.gains: 'fast' is not allowed; allowed: uniform"),
+    ({"a": {"gains": "fast"}}, "ablations.a.gains: 'fast' is no file"),
+    ({"a": {"gains": [0.1, 0.2]}}, "ablations.a.gains: 2 values"),
 ])
 def test_bad_ablations_are_refused_by_name(ablations, needle):
     with pytest.raises(ConfigError, match=needle.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.")):
@@ -56,3 +63,70 @@ def test_a_paper_method_without_a_law_is_named(monkeypatch):
     monkeypatch.delitem(control.LAWS, "kd")
     with pytest.raises(ConfigError, match=r"methods\[1\]: 'kd' is a method of the paper but has no control law"):
         parse({**BASE, "methods": ["ibvs", "kd"]})
+
+
+def test_gains_key_takes_a_scalar_six_values_or_a_file_relative_to_the_config(tmp_path):
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump({"ibvs": dict(zip(gains.DOFS, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]))}))
+    scalar = parse({**BASE, "gains": 0.25})
+    six = parse({**BASE, "gains": [0.1, 0.1, 0.2, 0.3, 0.3, 0.4]})
+    (tmp_path / "cfg.yaml").write_text(yaml.safe_dump({**BASE, "gains": "mine.yaml",
+                                                       "ablations": {"slow": {"gains": 0.05}}}))
+    from_file = load(tmp_path / "cfg.yaml")
+    assert scalar.gains == 0.25 and six.gains == (0.1, 0.1, 0.2, 0.3, 0.3, 0.4)
+    assert from_file.gains == str(tmp_path / "mine.yaml")
+    assert gains_table(scalar.gains, ["ibvs", "kd"]) == {m: dict.fromkeys(gains.DOFS, 0.25) for m in ("ibvs", "kd")}
+    assert list(gains_table(from_file.gains, ["ibvs"])["ibvs"].values()) == [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+    for cfg in (scalar, six, from_file):  # config.yaml round trip
+        assert parse(yaml.safe_load(yaml.safe_dump(cfg.to_dict()))) == cfg
+    assert "gains" not in parse(BASE).to_dict()  # a config without them reads as before
+    slow = from_file.ablation("slow")
+    assert slow.gains == 0.05 and from_file.ablations[0].describe(from_file.scene) == "one gain 0.05 on every DOF of every method"
+
+
+@pytest.mark.parametrize("value,needle", [
+    (-0.1, "gains: -0.1 is outside [0, 2] per iteration"),
+    (2.5, "gains: 2.5 is outside [0, 2]"),
+    (0, "gains: 0 on every DOF never moves the camera"),
+    (float("nan"), "gains: nan is outside"),
+    (True, "gains: expected a number, got True"),
+    ([0.1] * 7, "gains: 7 values"),
+    ([0.1, 0.1, 0.1, 0.1, 0.1, 3.0], "gains: gain wz = 3.0 is outside [0, 2]"),
+    ([0.0] * 6, "gains: every gain is 0: the camera would never move"),
+    ([0.1, 0.1, "x", 0.1, 0.1, 0.1], r"gains\[2\]: expected a number, got 'x'"),
+    ("uniform", "gains: 'uniform' is no file"),  # uniform is an ablation's, relative to the sweep's gains
+    ("missing.yaml", "gains: 'missing.yaml' is no file"),
+])
+def test_bad_gains_are_refused_with_the_field_and_the_allowed_values(value, needle):
+    with pytest.raises(ConfigError, match=needle.replace("[0, 2]", r"\[0, 2\]")):
+        parse({**BASE, "gains": value})
+
+
+def test_a_gains_file_must_have_every_method_of_the_sweep_within_bounds(tmp_path):
+    path = tmp_path / "g.yaml"
+    path.write_text(yaml.safe_dump({"ibvs": dict.fromkeys(gains.DOFS, 0.1)}))
+    with pytest.raises(ConfigError, match="is not a gains file with every method's six gains: .*no gains for method 'kd'"):
+        parse({**BASE, "methods": ["ibvs", "kd"], "gains": str(path)})
+    path.write_text(yaml.safe_dump({"ibvs": {**dict.fromkeys(gains.DOFS, 0.1), "Tz": 9.0}}))
+    with pytest.raises(ConfigError, match=rf"gains: gain Tz = 9.0 in {path} \(ibvs\) is outside"):
+        parse({**BASE, "gains": str(path)})
+    path.write_text("ibvs: [1, 2")
+    with pytest.raises(ConfigError, match="is not a gains file"):
+        parse({**BASE, "gains": str(path)})
+    assert GAIN_LIMIT == 2.0
+    assert parse_gains("--gains", "uniform", allow_uniform=True) == "uniform"
+
+
+def test_rows_echo_the_gains_they_ran_with(tmp_path):
+    """A gains setting written by the sweep reaches the law, and every row carries it (RESULT_COLUMNS)."""
+    path = sweep.write_gains(tmp_path, (0.1, 0.1, 0.2, 0.3, 0.3, 0.05), ["ibvs"])
+    episodes = [Episode("ibvs", "t1", 30.0, 0.0, "true", 0), Episode("ibvs", "t2", -0.5, 0.4, "true", 1)]
+    short = HaltCriteria(max_iterations=15)
+    rows = batch.run_episodes(episodes, 0, criteria=short, gains_path=path)
+    default = batch.run_episodes(episodes, 0, criteria=short)
+    for row, base in zip(rows, default):
+        assert list(row) == list(RESULT_COLUMNS)
+        assert [row[c] for c in GAIN_COLUMNS] == [0.1, 0.1, 0.2, 0.3, 0.3, 0.05]
+        assert np.array_equal([base[c] for c in GAIN_COLUMNS], gains.load_gains("ibvs"))
+    assert rows[0]["final_error_px"] != default[0]["final_error_px"]  # they are the gains the law used
+    uniform = gains_table("uniform", ["ibvs"], path)["ibvs"]
+    assert set(uniform.values()) == {float(np.median([0.1, 0.1, 0.2, 0.3, 0.3, 0.05]))}

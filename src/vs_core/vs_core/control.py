@@ -26,6 +26,8 @@ from vs_core.geometry import so3_log
 from vs_core.linalg import lstsq
 
 INTERACTIONS = ("current", "goal", "mean")
+DOFS = ("Tx", "Ty", "Tz", "wx", "wy", "wz")
+"""The six DOFs of a twist and of the gains, in their order."""
 
 
 class LawStatus(enum.IntEnum):
@@ -95,7 +97,7 @@ def interaction(goal: Goal, f: np.ndarray, z: np.ndarray, choice: str) -> np.nda
 def check_gains(gains: np.ndarray) -> np.ndarray:
     g = np.asarray(gains, dtype=float)
     if g.shape[-1:] != (6,):
-        raise ValueError(f"gains must have shape (..., 6) (Tx, Ty, Tz, wx, wy, wz), got {g.shape}")
+        raise ValueError(f"gains must have shape (..., 6) ({', '.join(DOFS)}), got {g.shape}")
     if not np.all(np.isfinite(g)) or np.any(g < 0):
         raise ValueError(f"gains must be finite and non-negative, got {g}")
     return g

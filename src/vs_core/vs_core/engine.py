@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from vs_core.camera import project
-from vs_core.control import Goal, LawStatus
+from vs_core.control import DOFS, Goal, LawStatus
 from vs_core.geometry import se3_exp
 from vs_core.halt import Halt, HaltCriteria, Tracker, law_failure_halt, observe
 from vs_core.noise import standard_normal
@@ -34,8 +34,16 @@ METRICS = (
     "max_camera_excursion_m",
     "max_camera_rotation_deg",
 )
-RESULT_COLUMNS = ("method", "task", "value", "noise_px", "depth_mode", "trial", "seed", *METRICS, "halt_reason")
+GAIN_COLUMNS = tuple(f"gain_{dof}" for dof in DOFS)
+"""The gains an episode ran with (the diagonal of Gamma, per iteration), one column per DOF."""
+RESULT_COLUMNS = ("method", "task", "value", "noise_px", "depth_mode", "trial", "seed", *GAIN_COLUMNS, *METRICS,
+                  "halt_reason")
 """The columns of a results table (``results.csv``): one row per episode, whatever engine ran it."""
+
+
+def gain_columns(gains: np.ndarray) -> dict:
+    """The ``GAIN_COLUMNS`` of a row, from gains (6,)."""
+    return {name: float(g) for name, g in zip(GAIN_COLUMNS, np.asarray(gains, dtype=float), strict=True)}
 
 
 def scene_goal(scene: Scene) -> Goal:
@@ -45,7 +53,8 @@ def scene_goal(scene: Scene) -> Goal:
 
 @dataclass(frozen=True)
 class Results:
-    """Per-episode outcome, arrays (B,): the metrics of ``METRICS`` and the ``halt`` code."""
+    """Per-episode outcome, arrays (B,): the metrics of ``METRICS`` and the ``halt`` code; the
+    ``gains`` (B, 6) each episode ran with."""
 
     iterations: np.ndarray
     final_error_px: np.ndarray
@@ -54,11 +63,13 @@ class Results:
     max_camera_excursion_m: np.ndarray
     max_camera_rotation_deg: np.ndarray
     halt: np.ndarray
+    gains: np.ndarray
     trajectory: "Trajectory | None" = None
 
     def row(self, i: int) -> dict:
-        """Episode i as plain Python values, halt as its label."""
-        out = {name: getattr(self, name)[i].item() for name in METRICS}
+        """Episode i as plain Python values: its gains, metrics, and halt as its label."""
+        out = gain_columns(self.gains[i])
+        out.update({name: getattr(self, name)[i].item() for name in METRICS})
         out["halt_reason"] = Halt(int(self.halt[i])).label
         return out
 
@@ -149,6 +160,7 @@ def run(
     fields = {name: np.zeros(B) for name in METRICS}
     fields["iterations"] = np.zeros(B, dtype=np.int64)
     fields["halt"] = np.zeros(B, dtype=np.int8)
+    fields["gains"] = np.broadcast_to(law.gains, (B, 6)).copy()
 
     T = start_poses.copy()
     X_c = camera_points(T, X_w)

@@ -19,7 +19,7 @@ from vs_core.geometry import axis_rotation, make_pose
 from vs_core.halt import Halt, HaltCriteria
 from vs_core.scene import Scene
 
-DOFS = ("Tx", "Ty", "Tz", "wx", "wy", "wz")
+DOFS = control.DOFS
 TARGET_ITERATIONS = 30
 TOLERANCE = 1e-4
 GAIN_RANGE = (1e-3, 2.0)

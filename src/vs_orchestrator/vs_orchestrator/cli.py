@@ -6,8 +6,8 @@ import argparse
 import json
 import os
 import platform
-import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -15,13 +15,13 @@ import numpy as np
 import yaml
 
 from vs_core import gains
-from vs_core.control import INTERACTIONS, LAWS
+from vs_core.control import DOFS, INTERACTIONS, LAWS
 from vs_core.halt import HaltCriteria
 from vs_core.scene import DEPTH_MODES, Scene
 from vs_core.tasks import TASKS, get_task
 
 from vs_orchestrator import batch
-from vs_orchestrator.config import ENGINES, ConfigError, Episode, load
+from vs_orchestrator.config import ENGINES, ConfigError, Episode, load, parse_gains
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -34,7 +34,7 @@ class UsageError(ValueError):
     """Bad command-line input: reported on one line, exit code 2."""
 
 
-def _versions() -> dict:
+def _versions(gains_path: str | None = None) -> dict:
     from importlib import metadata
 
     out = {"python": platform.python_version(), "platform": platform.platform()}
@@ -56,7 +56,7 @@ def _versions() -> dict:
         out["git_worktree"] = "modified" if dirty else "clean"
     except (OSError, subprocess.CalledProcessError):
         pass
-    out["gains_file"] = str(gains.default_gains_path())
+    out["gains_file"] = str(gains_path or gains.default_gains_path())
     return out
 
 
@@ -76,7 +76,7 @@ def _graph_runner(out: Path | None = None):
     return functools.partial(graph.run_episodes, options=options)
 
 
-def _image_episode(args, value: float) -> dict:
+def _image_episode(args, value: float, gains_path: str | None) -> dict:
     """--features image: one episode through the camera and detector nodes (vs_orchestrator.image_loop)."""
     if args.engine != "graph":
         raise UsageError("--features image runs the node graph: add --engine graph")
@@ -88,7 +88,21 @@ def _image_episode(args, value: float) -> dict:
     from vs_orchestrator import image_loop
 
     return image_loop.episode_row(args.method, args.task, value, args.depth, args.interaction, args.seed,
-                                  args.max_iterations, args.rate, not args.fixed_rate, args.image_noise, args.blur)
+                                  args.max_iterations, args.rate, not args.fixed_rate, args.image_noise, args.blur,
+                                  gains_file=gains_path)
+
+
+def _gains_option(text: str, method: str):
+    """--gains G, --gains Tx,Ty,Tz,wx,wy,wz or --gains FILE, as a ``config.parse_gains`` setting."""
+    parts = [s.strip() for s in text.split(",")]
+    try:
+        numbers = [float(s) for s in parts]
+    except ValueError:
+        if len(parts) == 1:  # not a number: a gains file
+            return parse_gains("--gains", text, Path.cwd(), [method])
+        raise UsageError(f"--gains {text}: expected one number, six numbers separated by commas "
+                         f"({','.join(DOFS)}) or a gains file") from None
+    return parse_gains("--gains", numbers if len(numbers) > 1 else numbers[0], Path.cwd(), [method])
 
 
 def cmd_episode(args) -> int:
@@ -100,11 +114,19 @@ def cmd_episode(args) -> int:
     if args.trial < 0 or args.seed < 0:
         raise UsageError("--seed and --trial must be >= 0")
     ep = Episode(args.method, args.task, value, float(args.noise), args.depth, args.trial)
-    if args.features == "image":  # simulator -> camera images -> marker detector -> controller (image_loop)
-        row = _image_episode(args, value)
-    else:
-        runner = _graph_runner() if args.engine == "graph" else batch.run_episodes
-        row = runner([ep], args.seed, Scene(), HaltCriteria(max_iterations=args.max_iterations), args.interaction)[0]
+    setting = _gains_option(args.gains, args.method) if args.gains is not None else None
+    with tempfile.TemporaryDirectory(prefix="vs-episode-gains-") as tmp:
+        gains_path = None
+        if setting is not None:
+            from vs_orchestrator import sweep
+
+            gains_path = sweep.write_gains(tmp, setting, [args.method])
+        if args.features == "image":  # simulator -> camera images -> marker detector -> controller (image_loop)
+            row = _image_episode(args, value, gains_path)
+        else:
+            runner = _graph_runner() if args.engine == "graph" else batch.run_episodes
+            row = runner([ep], args.seed, Scene(), HaltCriteria(max_iterations=args.max_iterations), args.interaction,
+                         gains_path)[0]
     row.pop("trial")
     if args.json:
         print(json.dumps(row))
@@ -112,6 +134,8 @@ def cmd_episode(args) -> int:
         unit = spec.unit
         print(f"{row['method']} on {row['task']} ({spec.description}) = {row['value']:g} {unit}, "
               f"noise {row['noise_px']:g} px, depth {row['depth_mode']}, seed {row['seed']}, trial {args.trial}")
+        print("  gains (" + ", ".join(DOFS) + "): " + ", ".join(f"{row[f'gain_{d}']:g}" for d in DOFS)
+              + " per iteration")
         print(f"  halt: {row['halt_reason']} after {row['iterations']} iterations")
         print(f"  final error: {row['final_error_px']:.3f} px measured, {row['final_error_true_px']:.3f} px true")
         print(f"  max feature excursion {row['max_feature_excursion_px']:.1f} px, camera excursion "
@@ -143,21 +167,21 @@ def cmd_sweep(args) -> int:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
     graph = args.engine == "graph"
     engine = {"runner": _graph_runner(out)} if graph else {}
+    gains_path = sweep.sweep_gains(cfg, out)
     run = sweep.run_sweep(cfg, out, workers=args.workers, scheduler=args.scheduler,
                           chunk_size=args.chunk_size or (GRAPH_CHUNK if graph else None),
-                          progress=_progress(args), restart=args.restart, **engine)
+                          progress=_progress(args), restart=args.restart, gains_path=gains_path, **engine)
     (out / "config.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-    (out / "versions.json").write_text(json.dumps(_versions(), indent=2) + "\n")
-    shutil.copyfile(gains.default_gains_path(), out / "gains.yaml")
+    (out / "versions.json").write_text(json.dumps(_versions(gains_path), indent=2) + "\n")
     tables.write_results(out, run.results)
     print(tables.summary_text(run.results))
     print(f"{len(run.results)} episodes -> {out / 'results.parquet'}, {out / 'results.csv'} "
           f"({run.episodes_run} run now in {run.elapsed_s:.1f} s, {run.episodes_resumed} resumed)")
-    sweep.record_trajectories(cfg, out, run.results)
+    sweep.record_trajectories(cfg, out, run.results, gains_path)
     if cfg.ablations and not args.no_ablations:
         start = time.perf_counter()
         sweep.run_ablations(cfg, out, run.results, workers=args.workers, scheduler=args.scheduler,
-                            progress=_progress(args))
+                            progress=_progress(args), gains_path=gains_path, restart=args.restart)
         print(f"ablations: {len(cfg.ablations)} in {time.perf_counter() - start:.1f} s")
     if not args.no_report:
         path = report.build(out, workers=args.workers, bar=_figure_bar(args))
@@ -209,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--noise", type=float, default=0.0, help="noise standard deviation [px]")
     e.add_argument("--depth", default="true", choices=DEPTH_MODES)
     e.add_argument("--interaction", default="current", choices=INTERACTIONS)
+    e.add_argument("--gains", metavar="G | Tx,Ty,Tz,wx,wy,wz | FILE",
+                   help="gains per iteration: one for all six DOFs (ViSP's and MVTB's lambda), six separated by "
+                        "commas, or a gains file (vs_core/data/gains.yaml's layout); default: the calibrated gains")
     e.add_argument("--seed", type=int, default=0, help="base seed")
     e.add_argument("--trial", type=int, default=0)
     e.add_argument("--max-iterations", type=int, default=300)
@@ -232,7 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, help="processes of the local pool (default: every core; 1 = in-process)")
     s.add_argument("--scheduler", help="Dask scheduler address (tcp://host:port): run the chunks on that cluster")
     s.add_argument("--chunk-size", type=int, help="episodes per unit of work (default: from the grid and workers)")
-    s.add_argument("--restart", action="store_true", help="discard results stored in DIR instead of resuming")
+    s.add_argument("--restart", action="store_true",
+                   help="discard results stored in DIR (the sweep's and its ablations') instead of resuming")
     s.add_argument("--no-report", action="store_true",
                    help="store the results, trajectories and ablations, but write no report (`vs-orchestrate report "
                         "DIR` writes it)")

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from vs_core.control import INTERACTIONS, LAWS
+from vs_core import gains as core_gains
+from vs_core.control import DOFS, INTERACTIONS, LAWS
 from vs_core.halt import HaltCriteria
 from vs_core.scene import DEPTH_MODES, Scene
 from vs_core.tasks import TASKS
@@ -22,7 +23,9 @@ from vs_core.tasks import TASKS
 ENGINES = ("batch", "graph")
 PAPER_METHODS = ("ibvs", "2.5d", "kd", "pcsh")
 ABLATION_FIELDS = ("interaction", "scene", "gains", "trials")
-ABLATION_GAINS = ("uniform",)
+GAIN_LIMIT = 2.0
+"""The largest gain per iteration accepted: above 2 even a perfectly modelled error, (1 - g) e, grows
+at every step."""
 
 
 class ConfigError(ValueError):
@@ -45,12 +48,13 @@ class Episode:
 class Ablation:
     """A variant of a sweep, run by the sweep after its grid on the cells of the claims that do not reproduce:
     the fields that are not None replace the sweep's (``scene`` is the whole scene, overrides applied;
-    ``gains="uniform"`` gives each method one gain on all six DOFs, the median of its calibrated ones)."""
+    ``gains`` a setting of ``parse_gains``, or "uniform": each method one gain on all six DOFs, the
+    median of the sweep's six)."""
 
     name: str
     interaction: str | None = None
     scene: Scene | None = None
-    gains: str | None = None
+    gains: float | tuple[float, ...] | str | None = None
     trials: int | None = None
 
     def describe(self, base: Scene) -> str:
@@ -75,6 +79,8 @@ class Ablation:
                 parts.append(f"goal depth {s.goal_depth_m:g} m")
         if self.gains == "uniform":
             parts.append("uniform gains (one per method, the median of its six calibrated gains)")
+        elif self.gains is not None:
+            parts.append(describe_gains(self.gains))
         return "; ".join(parts)
 
 
@@ -91,6 +97,7 @@ class SweepConfig:
     scene: Scene = field(default_factory=Scene)
     name: str = "sweep"
     ablations: tuple[Ablation, ...] = ()
+    gains: float | tuple[float, ...] | str | None = None  # parse_gains; None: the calibrated gains
 
     @property
     def criteria(self) -> HaltCriteria:
@@ -112,10 +119,14 @@ class SweepConfig:
         d["tasks"] = {k: list(v) for k, v in self.tasks.items()}
         d["noise_px"] = list(self.noise_px)
         d["depth_modes"] = list(self.depth_modes)
-        d["ablations"] = {a["name"]: {k: v for k, v in a.items() if k != "name" and v is not None}
+        d["ablations"] = {a["name"]: {k: _plain(v) for k, v in a.items() if k != "name" and v is not None}
                           for a in d["ablations"]}
         if not self.ablations:
             del d["ablations"]
+        if self.gains is None:
+            del d["gains"]
+        else:
+            d["gains"] = _plain(self.gains)
         return d
 
     def ablation(self, name: str) -> "SweepConfig":
@@ -126,7 +137,8 @@ class SweepConfig:
                     self, name=f"{self.name}/{a.name}", ablations=(),
                     interaction=a.interaction if a.interaction is not None else self.interaction,
                     scene=a.scene if a.scene is not None else self.scene,
-                    trials=a.trials if a.trials is not None else self.trials)
+                    trials=a.trials if a.trials is not None else self.trials,
+                    gains=a.gains if a.gains is not None else self.gains)
         raise ValueError(f"no ablation {name!r}; the config has {', '.join(a.name for a in self.ablations) or 'none'}")
 
 
@@ -152,7 +164,7 @@ def _scene(field_name: str, raw, base: Scene) -> Scene:
     return dataclasses.replace(base, **{k: _number(f"{field_name}.{k}", v, 1e-9) for k, v in raw.items()})
 
 
-def _ablations(raw, base: Scene) -> tuple[Ablation, ...]:
+def _ablations(raw, base: Scene, base_dir: Path, methods: tuple[str, ...]) -> tuple[Ablation, ...]:
     if not isinstance(raw, dict):
         raise ConfigError(f"ablations: expected a mapping of name to overrides, got {raw!r}")
     out = []
@@ -167,7 +179,8 @@ def _ablations(raw, base: Scene) -> tuple[Ablation, ...]:
             interaction=(_choice(f"{where}.interaction", spec["interaction"], INTERACTIONS)
                          if "interaction" in spec else None),
             scene=_scene(f"{where}.scene", spec["scene"], base) if "scene" in spec else None,
-            gains=_choice(f"{where}.gains", spec["gains"], ABLATION_GAINS) if "gains" in spec else None,
+            gains=(parse_gains(f"{where}.gains", spec["gains"], base_dir, methods, allow_uniform=True)
+                   if "gains" in spec else None),
             trials=_number(f"{where}.trials", spec["trials"], 1, 1e6, integer=True) if "trials" in spec else None,
         ))
     return tuple(out)
@@ -208,12 +221,12 @@ def _task_values(task: str, spec) -> tuple[float, ...]:
     return tuple(_number(f"{where}[{i}]", v, t.low, t.high) for i, v in enumerate(values))
 
 
-def parse(raw) -> SweepConfig:
-    """A validated SweepConfig from the YAML mapping ``raw``."""
+def parse(raw, base_dir: Path | str = ".") -> SweepConfig:
+    """A validated SweepConfig from the YAML mapping ``raw``; a gains file is relative to ``base_dir``."""
     if not isinstance(raw, dict):
         raise ConfigError(f"config: expected a mapping at the top level, got {type(raw).__name__}")
     known = {"name", "methods", "tasks", "noise_px", "depth_modes", "trials", "base_seed", "interaction",
-             "max_iterations", "scene", "ablations"}
+             "max_iterations", "scene", "ablations", "gains"}
     unknown = sorted(set(raw) - known)
     if unknown:
         raise ConfigError(f"config: unknown field(s) {', '.join(unknown)}; allowed: {', '.join(sorted(known))}")
@@ -227,7 +240,7 @@ def parse(raw) -> SweepConfig:
     noise = tuple(_number(f"noise_px[{i}]", n, 0.0, 100.0) for i, n in enumerate(_list("noise_px", raw["noise_px"])))
     depths = tuple(_choice(f"depth_modes[{i}]", d, DEPTH_MODES) for i, d in enumerate(_list("depth_modes", raw["depth_modes"])))
     scene = _scene("scene", raw.get("scene", {}) or {}, Scene())
-    ablations = _ablations(raw.get("ablations", {}) or {}, scene)
+    ablations = _ablations(raw.get("ablations", {}) or {}, scene, Path(base_dir), methods)
     for name, values in (("methods", methods), ("noise_px", noise), ("depth_modes", depths)):
         if len(set(values)) != len(values):
             raise ConfigError(f"{name}: duplicate entries in {list(values)}")
@@ -243,6 +256,7 @@ def parse(raw) -> SweepConfig:
         scene=scene,
         name=str(raw.get("name", "sweep")),
         ablations=ablations,
+        gains=parse_gains("gains", raw["gains"], Path(base_dir), methods) if raw.get("gains") is not None else None,
     )
 
 
@@ -255,6 +269,84 @@ def load(path: Path | str) -> SweepConfig:
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({exc})") from None
     try:
-        return parse(raw)
+        return parse(raw, path.parent)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+# --- gains: the config's `gains:` and an ablation's, `vs-orchestrate episode --gains` ---------------
+
+
+def parse_gains(field_name: str, raw, base_dir: Path | str = ".", methods=(), allow_uniform: bool = False):
+    """A gains setting: one number (every DOF of every method, as ViSP's and the Machine Vision Toolbox's
+    lambda), six numbers (Tx, Ty, Tz, wx, wy, wz, for every method), or the path of a gains file
+    (vs_core/data/gains.yaml's layout, relative to ``base_dir``) with a row for every one of ``methods``;
+    "uniform" too where ``allow_uniform``. Every gain in [0, GAIN_LIMIT] per iteration, not all zero.
+    Returns a float, a tuple of six floats, "uniform" or the file's absolute path."""
+    allowed = ("a number, six numbers (" + ", ".join(DOFS) + ")"
+               + (", a gains file or 'uniform'" if allow_uniform else " or a gains file"))
+    if isinstance(raw, str):
+        if raw == "uniform" and allow_uniform:
+            return raw
+        path = (Path(base_dir) / raw).resolve()
+        if not path.is_file():
+            raise ConfigError(f"{field_name}: {raw!r} is no file ({path}); expected {allowed}")
+        for method in methods:
+            try:
+                _check_gain_values(field_name, core_gains.load_gains(method, path), f"{path} ({method})")
+            except (OSError, ValueError, yaml.YAMLError, AttributeError, TypeError) as exc:
+                if isinstance(exc, ConfigError):
+                    raise
+                raise ConfigError(f"{field_name}: {path} is not a gains file with every method's six gains: {exc}") \
+                    from None
+        return str(path)
+    if isinstance(raw, list):
+        if len(raw) != len(DOFS):
+            raise ConfigError(f"{field_name}: {len(raw)} values {raw!r}; expected {allowed}")
+        values = tuple(_number(f"{field_name}[{i}]", v) for i, v in enumerate(raw))
+        _check_gain_values(field_name, values, "")
+        return values
+    value = _number(field_name, raw)
+    if value == 0:
+        raise ConfigError(f"{field_name}: 0 on every DOF never moves the camera; expected a gain in (0, {GAIN_LIMIT:g}]")
+    _check_gain_values(field_name, (value,), "")
+    return value
+
+
+def _check_gain_values(field_name: str, values, where: str) -> None:
+    source = f" in {where}" if where else ""
+    names = [f"gain {dof} = " for dof in DOFS] if len(values) == len(DOFS) else [""]
+    for name, g in zip(names, values):
+        if not (np.isfinite(g) and 0.0 <= g <= GAIN_LIMIT):
+            raise ConfigError(f"{field_name}: {name}{float(g)!r}{source} is outside [0, {GAIN_LIMIT:g}] per iteration "
+                              f"(above {GAIN_LIMIT:g} even a perfectly modelled error grows at every step)")
+    if not any(values):
+        raise ConfigError(f"{field_name}: every gain is 0{source}: the camera would never move")
+
+
+def gains_table(setting, methods, base_path: Path | str | None = None) -> dict[str, dict[str, float]]:
+    """{method: {dof: gain}} of a ``parse_gains`` setting for ``methods``; "uniform" and a file read
+    ``base_path`` (default: the calibrated gains file) and the file."""
+    if isinstance(setting, str):
+        source = base_path if setting == "uniform" else setting
+        rows = {m: core_gains.load_gains(m, source) for m in methods}
+        if setting == "uniform":
+            rows = {m: np.full(len(DOFS), np.median(g)) for m, g in rows.items()}
+    else:
+        values = np.broadcast_to(np.asarray(setting, dtype=float), (len(DOFS),))
+        rows = {m: values for m in methods}
+    return {m: {dof: float(g) for dof, g in zip(DOFS, row)} for m, row in rows.items()}
+
+
+def describe_gains(setting) -> str:
+    """A gains setting in words, e.g. ``gains 0.1 on every DOF``."""
+    if isinstance(setting, str):
+        return "uniform gains" if setting == "uniform" else f"gains from {Path(setting).name}"
+    if isinstance(setting, (tuple, list)):
+        return "gains (" + ", ".join(DOFS) + ") = (" + ", ".join(f"{g:g}" for g in setting) + ") for every method"
+    return f"one gain {setting:g} on every DOF of every method"
+
+
+def _plain(value):
+    """A config value as YAML writes it (tuples as lists)."""
+    return list(value) if isinstance(value, tuple) else value

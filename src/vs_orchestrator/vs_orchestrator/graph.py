@@ -36,7 +36,8 @@ from typing import Callable, Sequence
 
 import yaml
 
-from vs_core.engine import METRICS
+from vs_core import gains as core_gains
+from vs_core.engine import METRICS, gain_columns
 from vs_core.halt import Halt, HaltCriteria
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
@@ -224,20 +225,20 @@ def _params_file(path: Path, params: dict) -> Path:
     return path
 
 
-def result_row(ep: Episode, base_seed: int, result) -> dict:
-    """A results row (RESULT_COLUMNS) of an EpisodeResult."""
+def result_row(ep: Episode, base_seed: int, result, gains) -> dict:
+    """A results row (RESULT_COLUMNS) of an EpisodeResult, for an episode run with gains (6,)."""
     row = {"method": ep.method, "task": ep.task, "value": ep.value, "noise_px": ep.noise_px, "depth_mode": ep.depth_mode,
-           "trial": ep.trial, "seed": base_seed}
+           "trial": ep.trial, "seed": base_seed, **gain_columns(gains)}
     row.update({name: getattr(result, name) for name in METRICS})
     row["iterations"] = int(row["iterations"])
     row["halt_reason"] = result.halt_reason
     return row
 
 
-def died_row(ep: Episode, base_seed: int) -> dict:
+def died_row(ep: Episode, base_seed: int, gains) -> dict:
     """The row of an episode whose metrics are unknown (its metrics node died): 0 iterations, NaN."""
     row = {"method": ep.method, "task": ep.task, "value": ep.value, "noise_px": ep.noise_px, "depth_mode": ep.depth_mode,
-           "trial": ep.trial, "seed": base_seed, **{name: math.nan for name in METRICS}}
+           "trial": ep.trial, "seed": base_seed, **gain_columns(gains), **{name: math.nan for name in METRICS}}
     row["iterations"] = 0
     row["halt_reason"] = Halt.NODE_DIED.label
     return row
@@ -290,7 +291,7 @@ class _Worker:
         params = {"use_sim_time": True, "input_qos": "reliable", "control_rate_hz": float(r.options.rate_hz),
                   "depth_mode": depth_mode, "interaction": r.interaction, "goal_depth_m": float(r.scene.goal_depth_m),
                   "max_linear_speed": math.inf, "max_angular_speed": math.inf,
-                  "success_px": float(r.criteria.success_px), "gains_file": str(r.gains_path or "")}
+                  "success_px": float(r.criteria.success_px), "gains": [float(g) for g in r.gains[method]]}
         path = _params_file(self.log_dir / f"controller-{method}-{depth_mode}.yaml", params)
         self.statuses = []
         if self._status_sub is not None:
@@ -354,7 +355,7 @@ class _Worker:
             raise GraphError(f"episode {index} ({ep}): the simulator refused it: {response.message}")
         self._event("running", index=index)
         self._spin_until(lambda: index in self.results, r.episode_timeout_s, f"result of episode {index}")
-        return result_row(ep, r.base_seed, self.results.pop(index))
+        return result_row(ep, r.base_seed, self.results.pop(index), r.gains[ep.method])
 
     def _call(self, client, request, what: str, ignore=()):
         """The response to ``request``, sent again every CALL_RETRY_S until one comes (the sim answers a
@@ -384,10 +385,10 @@ class _Worker:
                 self._spin_until(future.done, ABORT_TIMEOUT_S, "abort_episode", ignore)
                 if future.result().success or index in self.results:
                     self._spin_until(lambda: index in self.results, ABORT_TIMEOUT_S, "node_died result", ignore)
-                    return result_row(ep, self.run.base_seed, self.results.pop(index))
+                    return result_row(ep, self.run.base_seed, self.results.pop(index), self.run.gains[ep.method])
             except (_NodeDied, _Timeout):
                 pass
-        return died_row(ep, self.run.base_seed)
+        return died_row(ep, self.run.base_seed, self.run.gains[ep.method])
 
     def _restart_dead(self) -> None:
         """Nodes that died between episodes are reported and started again (all of them for the sim)."""
@@ -432,7 +433,7 @@ class _Worker:
                     break
                 ep = r.episodes[index]
                 if self.deaths >= r.options.max_deaths:
-                    r.rows[index] = died_row(ep, r.base_seed)
+                    r.rows[index] = died_row(ep, r.base_seed, r.gains[ep.method])
                     continue
                 try:
                     self._restart_dead()
@@ -481,7 +482,9 @@ class _Worker:
 class _Run:
     def __init__(self, episodes, base_seed, scene, criteria, interaction, gains_path, options: GraphOptions, log):
         self.episodes, self.base_seed, self.scene, self.criteria = list(episodes), int(base_seed), scene, criteria
-        self.interaction, self.gains_path, self.options, self.log = interaction, gains_path, options, log
+        self.interaction, self.options, self.log = interaction, options, log
+        # the gains every controller is given (whatever its own default) and the rows echo
+        self.gains = {m: core_gains.load_gains(m, gains_path) for m in {ep.method for ep in self.episodes}}
         self.episode_timeout_s = options.episode_timeout_s or (30.0 + 0.05 * criteria.max_iterations)
         self.queue = _Queue(self.episodes)
         self.rows: list[dict | None] = [None] * len(self.episodes)

@@ -97,16 +97,21 @@ class ImageEpisodeResult:
 
 def episode_row(method: str, task: str, value: float, depth_mode: str = "true", interaction: str = "current",
                 seed: int = 0, max_iterations: int = 300, rate_hz: float = 32.0, lockstep: bool = True,
-                noise_sigma: float = 0.0, blur_sigma_px: float = 0.0, bag_dir: str | None = None) -> dict:
+                noise_sigma: float = 0.0, blur_sigma_px: float = 0.0, bag_dir: str | None = None,
+                gains_file: str | None = None) -> dict:
     """One image-path episode as a results row (vs_core.engine.RESULT_COLUMNS; noise_px 0, trial
     0, plus steps_per_s), on a ROS domain claimed like the graph engine's, with the controller
-    unsaturated as in the graph engine (``vs-orchestrate episode --engine graph --features image``)."""
+    unsaturated as in the graph engine and given the gains of ``gains_file`` (default: the calibrated ones)
+    (``vs-orchestrate episode --engine graph --features image``)."""
+    from vs_core import gains
+    from vs_core.engine import gain_columns
     from vs_orchestrator.graph import claim_domains
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    gain_values = gains.load_gains(method, gains_file)
     ep = ImageEpisode(method, task, float(value), depth_mode, interaction, int(seed), int(max_iterations),
                       float(rate_hz), bool(lockstep), noise_sigma=float(noise_sigma), blur_sigma_px=float(blur_sigma_px),
-                      controller=dict(UNSATURATED))
+                      controller=dict(UNSATURATED, gains=[float(g) for g in gain_values]))
     domains, locks = claim_domains(1)
     try:
         result = run_episode(ep, bag_dir=bag_dir, domain_id=domains[0])
@@ -114,7 +119,7 @@ def episode_row(method: str, task: str, value: float, depth_mode: str = "true", 
         for fh in locks:
             fh.close()
     row = {"method": method, "task": task, "value": float(value), "noise_px": 0.0, "depth_mode": depth_mode,
-           "trial": 0, "seed": int(seed)}
+           "trial": 0, "seed": int(seed), **gain_columns(gain_values)}
     row.update({k: v for k, v in result.row.items() if k not in row})
     row["steps_per_s"] = result.steps_per_s
     return row

@@ -45,7 +45,7 @@ import yaml
 from vs_core import gains as gains_mod
 from vs_core.engine import RESULT_COLUMNS
 from vs_orchestrator import batch
-from vs_orchestrator.config import Episode, SweepConfig
+from vs_orchestrator.config import Episode, SweepConfig, describe_gains, gains_table
 from vs_report import stored
 from vs_report.stored import PARTS, RUNS
 
@@ -405,26 +405,37 @@ def record_trajectories(cfg: SweepConfig, out: Path | str, results: "pd.DataFram
     return len(picks)
 
 
-def write_uniform_gains(out: Path, where: Path, methods) -> str:
-    """``where/gains.yaml``: per method, the median of its calibrated gains (``out/gains.yaml``) on every DOF."""
-    source = Path(out) / "gains.yaml"
-    calibrated = yaml.safe_load((source if source.exists() else gains_mod.default_gains_path()).read_text())
-    table = {m: {d: float(np.median([calibrated[m][k] for k in gains_mod.DOFS])) for d in gains_mod.DOFS}
-             for m in methods}
-    path = where / "gains.yaml"
-    path.write_text("# Uniform gains for an ablation, written by vs_orchestrator.sweep: per method, the median of\n"
-                    "# its six calibrated gains (the sweep's gains.yaml) on every DOF.\n"
-                    + yaml.safe_dump(table, sort_keys=False))
-    return str(path)
+def write_gains(where: Path | str, setting, methods, base_path: Path | str | None = None) -> str:
+    """``where/gains.yaml`` for ``methods`` from a gains setting (``config.parse_gains``; "uniform": per
+    method the median of its six in ``base_path``, default the calibrated file); returns its path."""
+    path = Path(where) / "gains.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(f"# Gains of this run ({describe_gains(setting)}), written by vs_orchestrator.sweep;\n"
+                    "# the calibrated file's layout: per method, the diagonal of Gamma per iteration.\n"
+                    + yaml.safe_dump(gains_table(setting, methods, base_path), sort_keys=False))
+    return str(path.resolve())
+
+
+def sweep_gains(cfg: SweepConfig, out: Path | str) -> str | None:
+    """The gains file of the sweep ``cfg``, ``out/gains.yaml`` (the report shows it): the config's ``gains``
+    written out, returned as the path to run with; without them a copy of the calibrated file and None
+    (every worker then reads its own installed copy)."""
+    if cfg.gains is None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(gains_mod.default_gains_path(), Path(out) / "gains.yaml")
+        return None
+    return write_gains(out, cfg.gains, cfg.methods)
 
 
 def run_ablations(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", *, workers: int | None = None,
-                  scheduler: str | None = None, progress: bool | None = None,
-                  log: Callable[[str], None] = print) -> list[tuple[str, str]]:
+                  scheduler: str | None = None, progress: bool | None = None, gains_path: str | None = None,
+                  restart: bool = False, log: Callable[[str], None] = print) -> list[tuple[str, str]]:
     """Run (or resume) every ablation of ``cfg`` into ``out/ablations/<name>/``, a results directory of its
     own (tables, ``config.yaml``, ``ablation.json``), on the (method, task) cells of the claims that do
     not fully reproduce on ``results`` (``vs_report.claims.failing_cells``), all their noise levels and
-    depth modes; returns those cells. With none, stored ablations are removed."""
+    depth modes; returns those cells. With none, stored ablations are removed. An ablation runs with the
+    sweep's gains (``gains_path``, as ``sweep_gains`` returned it) unless it sets its own; ``restart``
+    discards what the ablations stored, as ``run_sweep``'s does for the sweep."""
     from vs_report import claims, tables
 
     pairs = claims.failing_cells(claims.evaluate(tables.cell_table(results)), cfg.methods, cfg.tasks)
@@ -436,11 +447,11 @@ def run_ablations(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", *,
         acfg = cfg.ablation(a.name)
         episodes = [e for e in acfg.episodes() if (e.method, e.task) in pairs]
         where.mkdir(parents=True, exist_ok=True)
-        gains_path = write_uniform_gains(Path(out), where, acfg.methods) if a.gains == "uniform" else None
-        kw = dict(episodes=episodes, workers=workers, scheduler=scheduler, progress=progress, gains_path=gains_path,
-                  log=log)
+        own = (write_gains(where, a.gains, acfg.methods, Path(out) / "gains.yaml") if a.gains is not None
+               else gains_path)
+        kw = dict(episodes=episodes, workers=workers, scheduler=scheduler, progress=progress, gains_path=own, log=log)
         try:
-            run = run_sweep(acfg, where, **kw)
+            run = run_sweep(acfg, where, restart=restart, **kw)
         except PlanMismatch:
             log(f"{where}: the failing claims changed; running this ablation afresh")
             run = run_sweep(acfg, where, restart=True, **kw)

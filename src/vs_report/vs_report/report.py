@@ -158,8 +158,9 @@ def _setup(out: Path, cfg: SweepSetup, results: pd.DataFrame) -> list:
         rows = tuple((figures.NAMES.get(m, m), *(f"{table[m][d]:g}" for d in DOFS)) for m in cfg.methods if m in table)
         blocks += [Heading(3, "Gains"),
                    Para("Diagonal of Gamma per iteration, from the gains file used by the sweep ([gains.yaml](gains.yaml)): "
-                        "per DOF the smallest scalar gain that zeroes a lone error in that DOF in 30 iterations "
-                        "(Tx, Ty 0.1 m; Tz 0.5 m retreat; wx, wy 20 deg; wz 90 deg)."),
+                        + ("per DOF the smallest scalar gain that zeroes a lone error in that DOF in 30 iterations "
+                           "(Tx, Ty 0.1 m; Tz 0.5 m retreat; wx, wy 20 deg; wz 90 deg)." if cfg.gains is None else
+                           f"set by the config's `gains: {cfg.gains}`, not the calibrated ones.")),
                    Table(("method", *DOFS), rows)]
     c = cfg.criteria
     blocks += [Heading(3, "Halt criteria"), Bullets((

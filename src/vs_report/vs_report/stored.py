@@ -50,6 +50,7 @@ class SweepSetup:
     max_iterations: int
     scene: Scene
     ablations: tuple[str, ...]  # names, in config order
+    gains: object = None  # the config's `gains:` (a number, six numbers or a file), None: the calibrated ones
 
     @property
     def criteria(self) -> HaltCriteria:
@@ -65,7 +66,7 @@ class SweepSetup:
                        noise_px=tuple(float(n) for n in raw["noise_px"]), depth_modes=tuple(raw["depth_modes"]),
                        trials=int(raw["trials"]), base_seed=int(raw["base_seed"]), interaction=raw["interaction"],
                        max_iterations=int(raw["max_iterations"]), scene=Scene(**raw["scene"]),
-                       ablations=tuple(raw.get("ablations") or ()))
+                       ablations=tuple(raw.get("ablations") or ()), gains=raw.get("gains"))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"{path}: not a config written by `vs-orchestrate sweep` ({exc!r} missing or malformed)") \
                 from None
