@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -64,6 +65,11 @@ class Goal:
     @property
     def n_points(self) -> int:
         return self.features.shape[-2]
+
+    @functools.cached_property
+    def segment(self) -> tuple[int, int]:
+        """PC&SH's segment (i, j): ``longest_segment`` of the (first) goal, found once per goal."""
+        return longest_segment(self.features.reshape(-1, *self.features.shape[-2:])[0])
 
 
 @dataclass(frozen=True)
@@ -169,16 +175,62 @@ def polygon_sigma(f: np.ndarray) -> np.ndarray:
     return np.sqrt(np.abs(twice_area) / 2.0)
 
 
+SEGMENT_TIE = 1e-9
+"""Segments within this relative length of the longest tie (docs/spec.md "Controllers")."""
+
+
 def longest_segment(f_star: np.ndarray) -> tuple[int, int]:
-    """Indices (i, j), i < j, of the longest segment between points of f_star (N, 2); ties go to
-    the lowest indices (docs/spec.md), with a relative tolerance so that round-off cannot break them."""
-    f_star = np.asarray(f_star, dtype=float)
-    if f_star.ndim != 2:
-        raise ValueError(f"the segment is chosen on one goal, shape (N, 2); got {f_star.shape}")
-    n = f_star.shape[0]
-    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-    lengths = np.array([np.linalg.norm(f_star[j] - f_star[i]) for i, j in pairs])
-    return pairs[int(np.argmax(lengths >= lengths.max() * (1.0 - 1e-9)))]
+    """Indices (i, j), i < j, of the longest segment between points of f_star (N, 2); ties (within
+    ``SEGMENT_TIE``, so that round-off cannot break them) go to the lowest indices (docs/spec.md).
+
+    Without comparing all N^2 pairs: the farthest point from any point is a vertex of the convex
+    hull, so only points whose farthest hull vertex is (nearly) as far as the longest segment can
+    end one; typically a handful. O(N log N + N h) for h hull vertices.
+    """
+    f = np.asarray(f_star, dtype=float)
+    if f.ndim != 2 or f.shape[-1] != 2:
+        raise ValueError(f"the segment is chosen on one goal, shape (N, 2); got {f.shape}")
+    if f.shape[0] < 2:
+        raise ValueError(f"a segment needs at least 2 points, got {f.shape[0]}")
+    hull = f[_hull_vertices(f)]
+    farthest = np.empty(len(f))  # squared distance of each point to its farthest hull vertex
+    block = max(1, _BLOCK_PAIRS // len(hull))
+    for start in range(0, len(f), block):
+        dx = f[start:start + block, 0, None] - hull[:, 0]
+        dy = f[start:start + block, 1, None] - hull[:, 1]
+        farthest[start:start + block] = (dx * dx + dy * dy).max(axis=1)
+    floor = np.sqrt(farthest.max()) * (1.0 - SEGMENT_TIE)
+    ends = np.flatnonzero(np.sqrt(farthest) >= floor * (1.0 - 1e-12))  # slack: rounding of the two sides
+    for k, i in enumerate(ends[:-1]):
+        d = f[ends[k + 1:]] - f[i]
+        hit = np.flatnonzero(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) >= floor)
+        if hit.size:
+            return int(i), int(ends[k + 1 + hit[0]])
+    raise AssertionError("unreachable: the longest segment's ends are among the candidates")
+
+
+_BLOCK_PAIRS = 1 << 20  # (point, hull vertex) pairs per block of the search: its memory stays bounded
+
+
+def _hull_vertices(f: np.ndarray) -> np.ndarray:
+    """Indices of the convex hull's vertices of points f (N, 2) (Andrew's monotone chain; collinear
+    and repeated points left out; one index for coincident points)."""
+    order = np.lexsort((f[:, 1], f[:, 0]))
+    pts = f[order].tolist()
+
+    def chain(indices):
+        out = []
+        for k in indices:
+            while len(out) >= 2:
+                (ax, ay), (bx, by), (cx, cy) = pts[out[-2]], pts[out[-1]], pts[k]
+                if (bx - ax) * (cy - ay) - (by - ay) * (cx - ax) > 0.0:
+                    break
+                out.pop()
+            out.append(k)
+        return out
+
+    lower, upper = chain(range(len(pts))), chain(reversed(range(len(pts))))
+    return order[np.unique(lower + upper)]
 
 
 def segment_angle(f: np.ndarray, i: int, j: int) -> np.ndarray:
@@ -210,7 +262,7 @@ class PCSH(Law):
     def __call__(self, f: np.ndarray, z: np.ndarray, state: None = None) -> LawOutput:
         f = np.asarray(f, dtype=float)
         f_star = self.goal.features
-        i, j = longest_segment(f_star if f_star.ndim == 2 else f_star.reshape(-1, *f_star.shape[-2:])[0])
+        i, j = self.goal.segment
         sigma, sigma_star = polygon_sigma(f), polygon_sigma(f_star)
         sigma_ok = sigma > 0
         tz = self.gains[..., 2] * np.log(sigma_star / np.where(sigma_ok, sigma, 1.0))
