@@ -130,3 +130,20 @@ def test_halt_labels_round_trip():
 def test_criteria_validation(field, value):
     with pytest.raises(ValueError, match=field):
         HaltCriteria(**{field: value})
+
+
+def test_observe_reduces_short_axes_as_numpy_does_nan_included():
+    """observe's column-chain max, min and any (faster than numpy's on a short last axis) give
+    np.max's, np.min's and np.any's values, NaN where any is NaN, for batches and for one episode."""
+    from vs_core.halt import _over_last_axis
+
+    rng = np.random.default_rng(0)
+    a = rng.uniform(0, 5, size=(200, 6))
+    a[::7, 2] = np.nan
+    a[::11] = np.nan
+    a[3] = 0.0
+    for ufunc, reference in ((np.maximum, np.max), (np.minimum, np.min)):
+        for x in (a, a[5], a.reshape(20, 10, 6)):
+            np.testing.assert_array_equal(_over_last_axis(ufunc, x), reference(x, axis=-1))
+    flags = rng.uniform(size=(200, 4)) > 0.8
+    np.testing.assert_array_equal(_over_last_axis(np.logical_or, flags), np.any(flags, axis=-1))

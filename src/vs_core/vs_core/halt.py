@@ -7,6 +7,7 @@ and by the metrics node (one), so both apply the same criteria with the same cod
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -81,6 +82,13 @@ class HaltCriteria:
                 raise ValueError(f"HaltCriteria.{name} must be a positive integer, got {v!r}")
 
 
+def _over_last_axis(ufunc, a: np.ndarray) -> np.ndarray:
+    """``ufunc.reduce(a, axis=-1)`` for np.maximum, np.minimum or np.logical_or, as a chain over the
+    columns: the same values (NaN propagating as in np.max), without numpy's slow loop over a short
+    last axis (a third of ``observe``'s time on the engine's batches)."""
+    return functools.reduce(ufunc, np.moveaxis(a, -1, 0))
+
+
 def mean_point_error(f: np.ndarray, f_star: np.ndarray) -> np.ndarray:
     """Mean over points of ||f_i - f_i*|| (...) [px], for f, f_star (..., N, 2)."""
     return np.mean(np.linalg.norm(f - f_star, axis=-1), axis=-1)
@@ -152,15 +160,16 @@ def observe(
     camera_m = np.linalg.norm(T_wc[..., :3, 3], axis=-1)
     rotation_deg = np.degrees(rotation_angle(T_wc[..., :3, :3]))
     radius = np.linalg.norm(f_true, axis=-1)
-    behind = np.any(z_true <= 0.0, axis=-1)
-    feature_px = np.where(behind, 0.0, np.max(radius, axis=-1))
+    behind = _over_last_axis(np.logical_or, z_true <= 0.0)
+    feature_px = np.where(behind, 0.0, _over_last_axis(np.maximum, radius))
 
     started = k >= 1
-    steady = (k >= criteria.steady_iterations) & (np.max(errors, -1) - np.min(errors, -1) < criteria.steady_px)
+    spread = _over_last_axis(np.maximum, errors) - _over_last_axis(np.minimum, errors)
+    steady = (k >= criteria.steady_iterations) & (spread < criteria.steady_px)
     checks = [
         (started & (camera_m > criteria.retreat_m), Halt.DIVERGED_RETREAT),
         (started & behind, Halt.DIVERGED_DEPTH),
-        (started & np.any(radius > tracker.fov_limit, axis=-1), Halt.DIVERGED_FOV),
+        (started & _over_last_axis(np.logical_or, radius > tracker.fov_limit), Halt.DIVERGED_FOV),
         (e < criteria.success_px, Halt.SUCCESS),
         (steady, Halt.STEADY),
         (k >= criteria.max_iterations, Halt.MAX_ITERATIONS),
