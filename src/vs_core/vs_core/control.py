@@ -185,7 +185,8 @@ def longest_segment(f_star: np.ndarray) -> tuple[int, int]:
 
     Without comparing all N^2 pairs: the farthest point from any point is a vertex of the convex
     hull, so only points whose farthest hull vertex is (nearly) as far as the longest segment can
-    end one; typically a handful. O(N log N + N h) for h hull vertices.
+    end one; typically a handful. O(N log N + N h) for h hull vertices, once per goal (h = N only
+    when every point is on the hull, e.g. on a circle: 1.7 s at 10,000 points).
     """
     f = np.asarray(f_star, dtype=float)
     if f.ndim != 2 or f.shape[-1] != 2:

@@ -68,7 +68,8 @@ def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = PINV_RCOND) -> tuple[np.n
 def _pseudo_inverse_where(where, A, b, batch, rcond, x, ok):
     """x and ok, in place, where ``where`` (batch): A^+ b from the SVD of each finite A."""
     flat = (-1,)
-    x, ok, where = x.reshape(flat + x.shape[len(batch):]), ok.reshape(flat), where.reshape(flat)
+    x, ok = x.reshape(flat + x.shape[len(batch):], copy=False), ok.reshape(flat, copy=False)  # views: written
+    where = where.reshape(flat)
     A = np.broadcast_to(A, batch + A.shape[-2:]).reshape(flat + A.shape[-2:])
     b = np.broadcast_to(b, batch + b.shape[-2:]).reshape(flat + b.shape[-2:])
     finite = np.isfinite(A[where]).all(axis=(-2, -1)) & np.isfinite(b[where]).all(axis=(-2, -1))
