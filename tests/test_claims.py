@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vs_core.engine import METRICS
+from vs_core.engine import METRICS, gain_columns
 from vs_report import claims, tables
 from vs_report.claims import CLAIMS, Check, Finding, evaluate
 
@@ -567,8 +567,8 @@ def test_a_table_without_the_cell_keys_is_refused():
 
 def test_crafted_tables_have_the_columns_of_a_real_cell_table():
     real = tables.cell_table(pd.DataFrame([{"method": "ibvs", "task": "t1", "value": 30.0, "noise_px": 0.0,
-                                            "depth_mode": "true", "trial": 0, "seed": 0, **DEFAULTS,
-                                            "halt_reason": "success"}]))
+                                            "depth_mode": "true", "trial": 0, "seed": 0,
+                                            **gain_columns(np.full(6, 0.1)), **DEFAULTS, "halt_reason": "success"}]))
     assert sorted(CASES["7.1a"]()[0].columns) == sorted(real.columns)
 
 
