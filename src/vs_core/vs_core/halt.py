@@ -89,9 +89,16 @@ def _over_last_axis(ufunc, a: np.ndarray) -> np.ndarray:
     return functools.reduce(ufunc, np.moveaxis(a, -1, 0))
 
 
+def point_norms(f: np.ndarray) -> np.ndarray:
+    """||f_i|| (..., N) of points f (..., N, 2): np.linalg.norm's values, written out (its reduction
+    over an axis of two is most of its time)."""
+    u, v = f[..., 0], f[..., 1]
+    return np.sqrt(u * u + v * v)
+
+
 def mean_point_error(f: np.ndarray, f_star: np.ndarray) -> np.ndarray:
     """Mean over points of ||f_i - f_i*|| (...) [px], for f, f_star (..., N, 2)."""
-    return np.mean(np.linalg.norm(f - f_star, axis=-1), axis=-1)
+    return np.mean(point_norms(f - f_star), axis=-1)
 
 
 @dataclass(frozen=True)
@@ -120,7 +127,7 @@ class Tracker:
         return cls(
             iteration=np.full(batch, -1, dtype=np.int64),
             errors=np.full(batch + (criteria.steady_iterations + 1,), np.nan),
-            fov_limit=np.maximum(criteria.fov_px, np.linalg.norm(f_true0, axis=-1)),
+            fov_limit=np.maximum(criteria.fov_px, point_norms(f_true0)),
             final_error_px=nan,
             final_error_true_px=nan.copy(),
             max_feature_excursion_px=np.zeros(batch),
@@ -159,7 +166,7 @@ def observe(
 
     camera_m = np.linalg.norm(T_wc[..., :3, 3], axis=-1)
     rotation_deg = np.degrees(rotation_angle(T_wc[..., :3, :3]))
-    radius = np.linalg.norm(f_true, axis=-1)
+    radius = point_norms(f_true)
     behind = _over_last_axis(np.logical_or, z_true <= 0.0)
     feature_px = np.where(behind, 0.0, _over_last_axis(np.maximum, radius))
 

@@ -56,7 +56,6 @@ def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = PINV_RCOND) -> tuple[np.n
     if A.shape[-2] >= A.shape[-1]:
         xp, (x, fast) = backends.run(_normal_equations, batch, [(A, 2), (b, 2)])
         x, fast = xp.pack(x), xp.pack(fast, bool)
-        fast &= np.isfinite(x).all(axis=(-2, -1))
     else:  # wide: A^T A is singular
         x, fast = np.zeros(batch + b.shape[-2:-1] + A.shape[-1:]), np.zeros(batch, bool)
     ok = fast.copy()
@@ -97,8 +96,10 @@ def _normal_equations(xp, A: list, b: list) -> tuple[list, object]:
     fast = xp.all_finite(diagonal) & (scale > _NORMAL_SCALE) & xp.all_finite(v for rhs in y for v in rhs)
     L, fast = _cholesky(xp, M, fast, _PIVOT_FLOOR * xp.where(fast, scale, 1.0))
     fast = fast & (_sum(diagonal) * _trace_of_inverse(L) < CONDITION_LIMIT)
+    x = [_substitute(L, rhs) for rhs in y]
+    fast = fast & xp.all_finite(v for solution in x for v in solution)
     zero = [0.0] * n
-    return [xp.where(fast, _substitute(L, rhs), zero) for rhs in y], fast
+    return [xp.where(fast, solution, zero) for solution in x], fast
 
 
 def _trace_of_inverse(L):
