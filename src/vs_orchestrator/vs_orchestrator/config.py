@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from vs_core import gains as core_gains
 from vs_core.camera import FOCAL_PX_RANGE
-from vs_core.control import INTERACTIONS, LAWS
+from vs_core.control import DOFS, INTERACTIONS, LAWS
 from vs_core.halt import MAX_ITERATIONS, HaltCriteria
 from vs_core.noise import MAX_NOISE_PX
 from vs_core.scene import DEPTH_MODES, GOAL_DEPTH_M_RANGE, TARGET_SIZE_M_RANGE, Scene
@@ -31,7 +32,9 @@ from vs_core.tasks import TASKS
 ENGINES = ("batch", "graph")
 PAPER_METHODS = ("ibvs", "2.5d", "kd", "pcsh")
 ABLATION_FIELDS = ("interaction", "scene", "gains", "trials")
-ABLATION_GAINS = ("uniform",)
+GAIN_LIMIT = 2.0
+"""The largest gain per iteration accepted: above 2 even a perfectly modelled error, (1 - g) e, grows
+at every step."""
 
 MAX_TRIALS = 1_000_000
 """Trials per noisy cell."""
@@ -169,12 +172,13 @@ class Episode:
 class Ablation:
     """A variant of a sweep, run by the sweep after its grid on the cells of the claims that do not reproduce:
     the fields that are not None replace the sweep's (``scene`` is the whole scene, overrides applied;
-    ``gains="uniform"`` gives each method one gain on all six DOFs, the median of its calibrated ones)."""
+    ``gains`` a setting of ``parse_gains``, or "uniform": each method one gain on all six DOFs, the
+    median of the sweep's six)."""
 
     name: str
     interaction: str | None = None
     scene: Scene | None = None
-    gains: str | None = None
+    gains: float | tuple[float, ...] | str | None = None
     trials: int | None = None
 
     def describe(self, base: Scene) -> str:
@@ -199,6 +203,8 @@ class Ablation:
                 parts.append(f"goal depth {s.goal_depth_m:g} m")
         if self.gains == "uniform":
             parts.append("uniform gains (one per method, the median of its six calibrated gains)")
+        elif self.gains is not None:
+            parts.append(describe_gains(self.gains))
         return "; ".join(parts)
 
 
@@ -215,6 +221,7 @@ class SweepConfig:
     scene: Scene = field(default_factory=Scene)
     name: str = "sweep"
     ablations: tuple[Ablation, ...] = ()
+    gains: float | tuple[float, ...] | str | None = None  # parse_gains; None: the calibrated gains
 
     @property
     def criteria(self) -> HaltCriteria:
@@ -251,10 +258,14 @@ class SweepConfig:
         d["tasks"] = {k: list(v) for k, v in self.tasks.items()}
         d["noise_px"] = list(self.noise_px)
         d["depth_modes"] = list(self.depth_modes)
-        d["ablations"] = {a["name"]: {k: v for k, v in a.items() if k != "name" and v is not None}
+        d["ablations"] = {a["name"]: {k: _plain(v) for k, v in a.items() if k != "name" and v is not None}
                           for a in d["ablations"]}
         if not self.ablations:
             del d["ablations"]
+        if self.gains is None:
+            del d["gains"]
+        else:
+            d["gains"] = _plain(self.gains)
         return d
 
     def ablation(self, name: str) -> "SweepConfig":
@@ -265,7 +276,8 @@ class SweepConfig:
                     self, name=f"{self.name}/{a.name}", ablations=(),
                     interaction=a.interaction if a.interaction is not None else self.interaction,
                     scene=a.scene if a.scene is not None else self.scene,
-                    trials=a.trials if a.trials is not None else self.trials)
+                    trials=a.trials if a.trials is not None else self.trials,
+                    gains=a.gains if a.gains is not None else self.gains)
         raise ValueError(f"no ablation {name!r}; the config has {', '.join(a.name for a in self.ablations) or 'none'}")
 
 
@@ -304,7 +316,7 @@ def _scene(field_name: str, raw, base: Scene) -> Scene:
         raise ConfigError(f"{field_name}: {exc}") from None
 
 
-def _ablations(raw, base: Scene) -> tuple[Ablation, ...]:
+def _ablations(raw, base: Scene, base_dir: Path, methods: tuple[str, ...]) -> tuple[Ablation, ...]:
     if not isinstance(raw, dict):
         raise ConfigError(f"ablations: expected a mapping of name to overrides, got {show(raw)}")
     out = []
@@ -320,7 +332,8 @@ def _ablations(raw, base: Scene) -> tuple[Ablation, ...]:
             interaction=(_choice(f"{where}.interaction", spec["interaction"], INTERACTIONS)
                          if "interaction" in spec else None),
             scene=_scene(f"{where}.scene", spec["scene"], base) if "scene" in spec else None,
-            gains=_choice(f"{where}.gains", spec["gains"], ABLATION_GAINS) if "gains" in spec else None,
+            gains=(parse_gains(f"{where}.gains", spec["gains"], base_dir, methods, allow_uniform=True)
+                   if "gains" in spec else None),
             trials=LIMITS["trials"].check(f"{where}.trials", spec["trials"]) if "trials" in spec else None,
         ))
     return tuple(out)
@@ -375,7 +388,7 @@ def _name(raw) -> str:
 
 
 KNOWN_FIELDS = ("name", "methods", "tasks", "noise_px", "depth_modes", "trials", "base_seed", "interaction",
-                "max_iterations", "scene", "ablations")
+                "max_iterations", "scene", "ablations", "gains")
 REQUIRED_FIELDS = ("methods", "tasks", "noise_px", "depth_modes", "trials")
 
 
@@ -387,8 +400,8 @@ def _check_grid_sizes(cfg: SweepConfig) -> None:
                               f"at most {MAX_EPISODES:,} (docs/spec.md \"Bounds of the inputs\")")
 
 
-def parse(raw) -> SweepConfig:
-    """A validated SweepConfig from the YAML mapping ``raw``."""
+def parse(raw, base_dir: Path | str = ".") -> SweepConfig:
+    """A validated SweepConfig from the YAML mapping ``raw``; a gains file is relative to ``base_dir``."""
     if not isinstance(raw, dict):
         kinds = {type(None): "an empty file", list: "a list", str: "a text", int: "a number", float: "a number",
                  bool: "a boolean"}
@@ -420,7 +433,8 @@ def parse(raw) -> SweepConfig:
         max_iterations=LIMITS["max_iterations"].check("max_iterations", raw.get("max_iterations", 300)),
         scene=scene,
         name=_name(raw),
-        ablations=_ablations({} if raw.get("ablations") is None else raw["ablations"], scene),
+        ablations=_ablations({} if raw.get("ablations") is None else raw["ablations"], scene, Path(base_dir), methods),
+        gains=parse_gains("gains", raw["gains"], Path(base_dir), methods) if raw.get("gains") is not None else None,
     )
     _check_grid_sizes(cfg)
     return cfg
@@ -461,6 +475,88 @@ def load(path: Path | str) -> SweepConfig:
     """The SweepConfig of the YAML file ``path``; ConfigError naming the file and the field otherwise."""
     path = Path(path)
     try:
-        return parse(_yaml(_read_text(path)))
+        return parse(_yaml(_read_text(path)), path.parent)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+# --- gains: the config's `gains:` and an ablation's, `vs-orchestrate episode --gains` ---------------
+
+
+_FINITE = Bound(-math.inf, math.inf)
+"""Any finite number: a gain's bounds are checked with the reason they have (``_check_gain_values``)."""
+
+
+def parse_gains(field_name: str, raw, base_dir: Path | str = ".", methods=(), allow_uniform: bool = False):
+    """A gains setting: one number (every DOF of every method, as ViSP's and the Machine Vision Toolbox's
+    lambda), six numbers (Tx, Ty, Tz, wx, wy, wz, for every method), or the path of a gains file
+    (vs_core/data/gains.yaml's layout, relative to ``base_dir``) with a row for every one of ``methods``;
+    "uniform" too where ``allow_uniform``. Every gain in [0, GAIN_LIMIT] per iteration, not all zero.
+    Returns a float, a tuple of six floats, "uniform" or the file's absolute path."""
+    allowed = ("a number, six numbers (" + ", ".join(DOFS) + ")"
+               + (", a gains file or 'uniform'" if allow_uniform else " or a gains file"))
+    if isinstance(raw, str):
+        if raw == "uniform" and allow_uniform:
+            return raw
+        path = (Path(base_dir) / raw).resolve()
+        if not path.is_file():
+            raise ConfigError(f"{field_name}: {raw!r} is no file ({path}); expected {allowed}")
+        for method in methods:
+            try:
+                _check_gain_values(field_name, core_gains.load_gains(method, path), f"{path} ({method})")
+            except (OSError, ValueError, yaml.YAMLError, AttributeError, TypeError) as exc:
+                if isinstance(exc, ConfigError):
+                    raise
+                raise ConfigError(f"{field_name}: {path} is not a gains file with every method's six gains: {exc}") \
+                    from None
+        return str(path)
+    if isinstance(raw, list):
+        if len(raw) != len(DOFS):
+            raise ConfigError(f"{field_name}: {len(raw)} values {raw!r}; expected {allowed}")
+        values = tuple(_FINITE.check(f"{field_name}[{i}]", v) for i, v in enumerate(raw))
+        _check_gain_values(field_name, values, "")
+        return values
+    value = _FINITE.check(field_name, raw)
+    if value == 0:
+        raise ConfigError(f"{field_name}: 0 on every DOF never moves the camera; expected a gain in (0, {GAIN_LIMIT:g}]")
+    _check_gain_values(field_name, (value,), "")
+    return value
+
+
+def _check_gain_values(field_name: str, values, where: str) -> None:
+    source = f" in {where}" if where else ""
+    names = [f"gain {dof} = " for dof in DOFS] if len(values) == len(DOFS) else [""]
+    for name, g in zip(names, values):
+        if not (np.isfinite(g) and 0.0 <= g <= GAIN_LIMIT):
+            raise ConfigError(f"{field_name}: {name}{float(g)!r}{source} is outside [0, {GAIN_LIMIT:g}] per iteration "
+                              f"(above {GAIN_LIMIT:g} even a perfectly modelled error grows at every step)")
+    if not any(values):
+        raise ConfigError(f"{field_name}: every gain is 0{source}: the camera would never move")
+
+
+def gains_table(setting, methods, base_path: Path | str | None = None) -> dict[str, dict[str, float]]:
+    """{method: {dof: gain}} of a ``parse_gains`` setting for ``methods``; "uniform" and a file read
+    ``base_path`` (default: the calibrated gains file) and the file."""
+    if isinstance(setting, str):
+        source = base_path if setting == "uniform" else setting
+        rows = {m: core_gains.load_gains(m, source) for m in methods}
+        if setting == "uniform":
+            rows = {m: np.full(len(DOFS), np.median(g)) for m, g in rows.items()}
+    else:
+        values = np.broadcast_to(np.asarray(setting, dtype=float), (len(DOFS),))
+        rows = {m: values for m in methods}
+    return {m: {dof: float(g) for dof, g in zip(DOFS, row)} for m, row in rows.items()}
+
+
+def describe_gains(setting) -> str:
+    """A gains setting in words, e.g. ``gains 0.1 on every DOF``."""
+    if isinstance(setting, str):
+        return "uniform gains" if setting == "uniform" else f"gains from {Path(setting).name}"
+    if isinstance(setting, (tuple, list)):
+        return "gains (" + ", ".join(DOFS) + ") = (" + ", ".join(f"{g:g}" for g in setting) + ") for every method"
+    return f"one gain {setting:g} on every DOF of every method"
+
+
+def _plain(value):
+    """A config value as YAML writes it (tuples as lists)."""
+    return list(value) if isinstance(value, tuple) else value
