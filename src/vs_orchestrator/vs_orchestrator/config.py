@@ -483,8 +483,11 @@ def load(path: Path | str) -> SweepConfig:
 # --- gains: the config's `gains:` and an ablation's, `vs-orchestrate episode --gains` ---------------
 
 
-_FINITE = Bound(-math.inf, math.inf)
-"""Any finite number: a gain's bounds are checked with the reason they have (``_check_gain_values``)."""
+def _gain_number(field_name: str, value) -> float:
+    """``value`` as a float (its range is ``_check_gain_values``'s, which names the DOF)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{field_name}: expected a number, got {show(value)}")
+    return float(value)
 
 
 def parse_gains(field_name: str, raw, base_dir: Path | str = ".", methods=(), allow_uniform: bool = False):
@@ -513,10 +516,10 @@ def parse_gains(field_name: str, raw, base_dir: Path | str = ".", methods=(), al
     if isinstance(raw, list):
         if len(raw) != len(DOFS):
             raise ConfigError(f"{field_name}: {len(raw)} values {raw!r}; expected {allowed}")
-        values = tuple(_FINITE.check(f"{field_name}[{i}]", v) for i, v in enumerate(raw))
+        values = tuple(_gain_number(f"{field_name}[{i}]", v) for i, v in enumerate(raw))
         _check_gain_values(field_name, values, "")
         return values
-    value = _FINITE.check(field_name, raw)
+    value = _gain_number(field_name, raw)
     if value == 0:
         raise ConfigError(f"{field_name}: 0 on every DOF never moves the camera; expected a gain in (0, {GAIN_LIMIT:g}]")
     _check_gain_values(field_name, (value,), "")
