@@ -60,7 +60,7 @@ def test_episode_metrics_replays_the_batch_engine():
             X_c = np.linalg.inv(tr.poses[k, 0]) @ np.c_[SCENE.target_points, np.ones(4)].T
             if m.observe(tr.features_measured[k, 0], tr.features_true[k, 0], X_c[2], tr.poses[k, 0]) != Halt.RUNNING:
                 break
-        assert m.row() == res.row(0), (method, task)
+        assert {**m.row(), **engine.gain_columns(law.gains)} == res.row(0), (method, task)  # the row echoes the gains
 
 
 class Graph:

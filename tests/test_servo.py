@@ -447,7 +447,7 @@ def test_every_zero_twist_is_stamped_with_the_node_clock_and_never_before_its_me
     """A consumer that drops old commands must not drop a stop: stale features get a zero twist stamped
     now, not with their stamp; a law failure on a measurement one period ahead of the clock (lockstep,
     before its /clock) is stamped with the measurement; a twist with the features' stamp."""
-    servo = ready_servo("ibvs", command_timeout_s=0.25)
+    servo = ready_servo("pcsh", command_timeout_s=0.25)  # pcsh: four identical points are a law failure
     now = T0_NS + 3600 * 10**9
     stale = servo.decide(features(GOOD_F, GOOD_Z, stamp=T0_NS), now)
     assert stale.code == ControllerStatus.STALE_INPUT and stale.stamp_ns == now
