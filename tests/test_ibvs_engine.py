@@ -6,7 +6,7 @@ import pytest
 from bits import identical
 from vs_core import control, engine, gains, tasks
 from vs_core.geometry import axis_rotation, make_pose
-from vs_core.halt import Halt
+from vs_core.halt import Halt, HaltCriteria
 from vs_core.linalg import lstsq
 from vs_core.noise import episode_seed
 from vs_core.scene import Scene
@@ -153,9 +153,10 @@ def episode_batch(n_trials=4):
 @pytest.mark.parametrize("depth", ["true", "goal", "initial"])
 def test_batch_of_many_equals_batch_of_one_bit_for_bit(depth):
     starts, seeds, noise = episode_batch()
-    many = engine.run(IBVS, starts, seeds, noise, depth, SCENE)
+    criteria = HaltCriteria(max_iterations=120)  # a batch of one runs on Python floats: the noisy 300 are slow
+    many = engine.run(IBVS, starts, seeds, noise, depth, SCENE, criteria)
     for i in range(1, len(seeds), 3):  # every task and noise level, not every trial
-        one = engine.run(IBVS, starts[i:i + 1], seeds[i:i + 1], noise[i:i + 1], depth, SCENE)
+        one = engine.run(IBVS, starts[i:i + 1], seeds[i:i + 1], noise[i:i + 1], depth, SCENE, criteria)
         for name in (*engine.METRICS, "halt"):
             assert np.array_equal(getattr(one, name)[0], getattr(many, name)[i]), (i, name)
 

@@ -177,6 +177,11 @@ def test_pcsh_turns_the_right_way_beyond_180_deg():
     np.testing.assert_allclose(wz[0], -wz[1], rtol=1e-12)
 
 
+BIT_FOR_BIT_ITERATIONS = 120
+"""Steps compared in the batch-of-one tests: the noisy episodes that would run to 300 halt there (a
+batch of one runs on Python floats, so the whole 300 would take most of the unit tier's budget)."""
+
+
 def noisy_batch(method):
     specs = [(t, v, n, k) for t, v in (("t1", 60), ("t2", 0.5), ("t3", 20), ("t4", 30))
              for n in (0.0, 0.6) for k in range(3)]
@@ -190,9 +195,10 @@ def noisy_batch(method):
 def test_batch_equals_single_episode_bit_for_bit_with_noise(method, interaction):
     starts, seeds, noise = noisy_batch(method)
     lw = law(method, interaction)
-    many = engine.run(lw, starts, seeds, noise, "initial", SCENE)
+    criteria = HaltCriteria(max_iterations=BIT_FOR_BIT_ITERATIONS)
+    many = engine.run(lw, starts, seeds, noise, "initial", SCENE, criteria)
     for i in range(0, len(seeds), 5):
-        one = engine.run(lw, starts[i:i + 1], seeds[i:i + 1], noise[i:i + 1], "initial", SCENE)
+        one = engine.run(lw, starts[i:i + 1], seeds[i:i + 1], noise[i:i + 1], "initial", SCENE, criteria)
         for name in (*engine.METRICS, "halt"):
             assert np.array_equal(getattr(one, name)[0], getattr(many, name)[i]), (i, name)
 
