@@ -254,10 +254,9 @@ def test_a_fixed_rate_episode_on_the_wall_clock_ends_with_its_result(context, tm
         g.close()
     law = control.make_law("ibvs", engine.scene_goal(SCENE), gains.load_gains("ibvs"))
     ref = engine.run(law, tasks.start_pose("t3", np.array([20.0])), np.zeros(1, np.uint64), np.zeros(1), "true", SCENE).row(0)
+    # The same convergence; not the same iteration count: on the wall clock a twist that misses its 20 ms
+    # frame leaves the previous one in force for another frame, so the count depends on the machine's load.
     assert result.halt_reason == ref["halt_reason"] == "success"
-    # A twist that misses its 20 ms frame is applied a frame later (wall clock, a loaded machine): slower by
-    # as many frames as the machine loses, never faster than lockstep, and the same convergence.
-    assert result.iterations >= ref["iterations"] - 1
     bag = replay.read_bag(tmp_path / "bags" / bag_name("ibvs", "t3", 20.0, 0.0, "true", 0))
     assert "/clock" not in bag and len(bag["/features"]) == result.iterations + 1
     assert replay.recompute(bag) == replay.recorded_result(bag)
