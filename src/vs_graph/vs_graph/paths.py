@@ -49,9 +49,10 @@ def output_file_problem(path: Path | str) -> str | None:
 
 
 def file_kind(mode: int) -> str:
-    """'a directory', 'a FIFO', 'a character device', ... of an ``st_mode``."""
-    for test, what in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+    """What an ``st_mode`` is, in words: 'a regular file', 'a directory', 'a FIFO', 'a character device', ..."""
+    for test, what in ((stat.S_ISREG, "a regular file"), (stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symbolic link")):
         if test(mode):
             return what
     return "a special file"

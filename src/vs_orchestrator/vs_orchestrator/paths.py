@@ -17,6 +17,8 @@ import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
+from vs_graph.paths import file_kind
+
 _MISSING = (errno.ENOENT, errno.ENOTDIR)
 _PROBE = ".vs-orchestrate-write-check-"
 
@@ -29,16 +31,6 @@ def show(path: Path | str) -> str:
     """``path`` for a one-line message: as is when printable, else quoted with escapes (newlines, NUL)."""
     text = os.fspath(path)
     return text if text.isprintable() else repr(text)
-
-
-def kind(mode: int) -> str:
-    """What an ``st_mode`` is, in words: ``a directory``, ``a FIFO``, ..."""
-    for test, name in ((stat.S_ISREG, "a regular file"), (stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
-                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-                       (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symbolic link")):
-        if test(mode):
-            return name
-    return "a special file"
 
 
 class _Arg:
@@ -83,8 +75,8 @@ class _Arg:
 
     def not_a_directory(self, where: Path, st: os.stat_result) -> PathError:
         if where == self.path:
-            return self.error(f"is {kind(st.st_mode)}, not a directory")
-        return self.error(f"{show(where)} is {kind(st.st_mode)}, not a directory")
+            return self.error(f"is {file_kind(st.st_mode)}, not a directory")
+        return self.error(f"{show(where)} is {file_kind(st.st_mode)}, not a directory")
 
     def probe(self, where: Path, what: str) -> None:
         """Create and remove a temporary directory in ``where``: an error saying ``what`` cannot be done."""
@@ -103,7 +95,7 @@ def input_file(name: str, path: Path | str) -> Path:
             raise arg.not_a_directory(where, st)
         raise arg.error("does not exist")
     if not stat.S_ISREG(st.st_mode):
-        raise arg.error(f"is {kind(st.st_mode)}, not a regular file")
+        raise arg.error(f"is {file_kind(st.st_mode)}, not a regular file")
     try:
         with open(arg.path, "rb"):
             pass
@@ -134,7 +126,7 @@ def output_file(name: str, path: Path | str) -> Path:
     where, st = arg.existing_ancestor()
     if where == arg.path:
         if not stat.S_ISREG(st.st_mode):
-            raise arg.error(f"is {kind(st.st_mode)}, not a regular file")
+            raise arg.error(f"is {file_kind(st.st_mode)}, not a regular file")
         try:
             with open(arg.path, "ab"):  # neither truncates nor changes it
                 pass
@@ -168,9 +160,9 @@ def output_dir(name: str, path: Path | str, dirs: Iterable[str] = (), files: Ite
         if cst is None:
             continue
         if is_dir and not stat.S_ISDIR(cst.st_mode):
-            raise arg.error(f"{show(child)} is {kind(cst.st_mode)}, where a directory belongs")
+            raise arg.error(f"{show(child)} is {file_kind(cst.st_mode)}, where a directory belongs")
         if not is_dir and not stat.S_ISREG(cst.st_mode):
-            raise arg.error(f"{show(child)} is {kind(cst.st_mode)}, where a regular file belongs")
+            raise arg.error(f"{show(child)} is {file_kind(cst.st_mode)}, where a regular file belongs")
         if not os.access(child, os.W_OK | (os.X_OK if is_dir else 0)):
             raise arg.error(f"{show(child)} cannot be written (permission denied)")
     return arg.path
