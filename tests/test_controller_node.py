@@ -22,7 +22,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo
-from vs_interfaces.msg import ControllerStatus, FeaturePoints
+from vs_interfaces.msg import ControllerStatus, EpisodeInfo, FeaturePoints
 
 from ros_helpers import Stepper, features_msg, private_context
 from vs_controllers.controller_node import ControllerNode, node_name
@@ -695,3 +695,19 @@ def test_max_points_refuses_a_huge_goal_and_huge_features_with_a_status(harness,
     assert np.array_equal(twist, np.zeros(6))
     twist, status = h.send(*goal_plus(20.0), iteration=1)  # still servoing
     assert status.code == ControllerStatus.OK
+
+
+def test_a_simulator_episode_the_settings_contradict_is_named(harness):
+    """A by-hand loop whose rates differ scales every step without a word, and a lockstep episode with
+    use_sim_time false answers STALE_INPUT throughout: the node reads the simulator's EpisodeInfo and
+    says both; an episode that agrees with its settings draws nothing."""
+    h = harness(sim_time=False)
+    episode_pub = h.io.create_publisher(EpisodeInfo, contract.EPISODE, contract.LATCHED)
+    episode_pub.publish(EpisodeInfo(episode=3, rate_hz=RATE_HZ, lockstep=False))
+    h.step.until(lambda: episode_pub.get_subscription_count(), what="episode subscription")
+    episode_pub.publish(EpisodeInfo(episode=4, rate_hz=50.0, lockstep=True))
+    h.step.until(lambda: len(h.node.episode_mismatches) >= 2, what="the mismatches named")
+    rate, clock = h.node.episode_mismatches
+    assert rate.startswith("episode 4: the simulator runs at 50 Hz and this node at control_rate_hz 32 Hz")
+    assert "0.64 times" in rate
+    assert clock.startswith("episode 4: the episode runs in lockstep") and "use_sim_time false" in clock

@@ -20,6 +20,7 @@ Executables: ibvs_node, vs25d_node, kd_node, pcsh_node (``main_<method>``).
 from __future__ import annotations
 
 import collections
+import math
 import time
 
 import numpy as np
@@ -29,7 +30,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo
 from std_srvs.srv import SetBool, Trigger
-from vs_interfaces.msg import ControllerStatus, FeaturePoints
+from vs_interfaces.msg import ControllerStatus, EpisodeInfo, FeaturePoints
 
 from vs_graph import cdr, contract, wire
 from vs_graph.convert import Intrinsics, point_arrays
@@ -92,6 +93,9 @@ class ControllerNode(Node):
                                  contract.CAMERA_INFO_QOS[cfg["camera_info_qos"]])
         self.create_service(SetBool, contract.ENABLE, self._on_enable)
         self.create_service(Trigger, contract.CAPTURE_GOAL, self._on_capture_goal)
+        self.create_subscription(EpisodeInfo, contract.EPISODE, self._on_episode_info, contract.LATCHED)
+        self.episode_mismatches: list[str] = []
+        """What this node's settings contradict in the simulator's episodes (each also logged as a warning)."""
         self.create_timer(min(cfg["command_timeout_s"] / 2.0, WATCHDOG_MAX_PERIOD_S), self._watchdog)
         self._publish_idle()
         self.get_logger().info(f"up: {method} at {self.servo.rate_hz:g} Hz, mode {cfg['mode']}, "
@@ -104,6 +108,22 @@ class ControllerNode(Node):
         problem = self.servo.set_goal(*point_arrays(msg))
         self._write_goal_parameters()
         self._goal_changed(problem)
+
+    def _on_episode_info(self, msg: EpisodeInfo) -> None:
+        """The simulator's description of an episode: say what this node's settings contradict (a rate that
+        scales every step, simulated time the node does not follow); the node cannot fix either itself."""
+        problems = []
+        if msg.rate_hz > 0 and not math.isclose(msg.rate_hz, self.servo.rate_hz, rel_tol=1e-9):
+            problems.append(f"the simulator runs at {msg.rate_hz:g} Hz and this node at control_rate_hz "
+                            f"{self.servo.rate_hz:g} Hz: every step moves {self.servo.rate_hz / msg.rate_hz:g} times "
+                            "what the law asks")
+        if msg.lockstep and not self.get_parameter("use_sim_time").value:
+            problems.append("the episode runs in lockstep on simulated time and this node has use_sim_time false: "
+                            "it will answer every measurement STALE_INPUT")
+        for problem in problems:
+            text = f"episode {msg.episode}: {problem}"
+            self.episode_mismatches.append(text)
+            self.get_logger().warning(text)
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         try:
