@@ -136,7 +136,9 @@ class Harness:
         return self.send(x, y, z, **kw)
 
     def close(self):
-        self.step.close()
+        if self.step is not None:
+            self.step.close()
+            self.step = None
 
 
 def rclpy_node(context, name):
@@ -517,14 +519,18 @@ def test_fixed_rate_camera_with_anisotropic_intrinsics_converges_as_in_lockstep(
     assert ref.halt[0] == Halt.SUCCESS
     K = int(ref.iterations[0])
 
-    h = harness(method=method, camera=ANISOTROPIC, sim_time=False, input_qos="sensor_data", control_rate_hz=rate,
-                max_linear_speed=math.inf, max_angular_speed=math.inf, success_px=0.0)
-    cam = FixedRateCamera(h.io, ANISOTROPIC, rate, start, scene)
-    h.step.until(lambda: cam.pub.get_subscription_count() > 0, what="camera discovery")
-    cam.timer.reset()
-    h.step.until(lambda: cam.k > K, timeout=K / rate + 10.0, what=f"{K + 1} frames")
-    cam.timer.cancel()
-    assert cam.late == 0, "a twist missed its frame: the trajectory is no longer comparable"
+    for attempt in range(3):  # on the wall clock a loaded machine can make a twist miss its 25 ms frame
+        h = harness(method=method, camera=ANISOTROPIC, sim_time=False, input_qos="sensor_data", control_rate_hz=rate,
+                    max_linear_speed=math.inf, max_angular_speed=math.inf, success_px=0.0)
+        cam = FixedRateCamera(h.io, ANISOTROPIC, rate, start, scene)
+        h.step.until(lambda: cam.pub.get_subscription_count() > 0, what="camera discovery")
+        cam.timer.reset()
+        h.step.until(lambda: cam.k > K, timeout=K / rate + 10.0, what=f"{K + 1} frames")
+        cam.timer.cancel()
+        if cam.late == 0:
+            break
+        h.close()  # that episode is no longer comparable: run it again on a fresh node
+    assert cam.late == 0, "a twist missed its frame in each of 3 episodes: the trajectory is not comparable"
     errors = np.array(cam.errors[:K + 1])
     ref_errors = np.mean(np.linalg.norm(ref.trajectory.features_true[:K + 1, 0] - scene.goal_features, axis=-1), axis=-1)
     np.testing.assert_allclose(errors, ref_errors, rtol=1e-7, atol=1e-7)
