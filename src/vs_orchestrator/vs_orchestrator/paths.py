@@ -86,14 +86,20 @@ class _Arg:
             raise self.error(f"{what} ({(exc.strerror or str(exc)).lower()})") from None
 
 
-def input_file(name: str, path: Path | str) -> Path:
-    """``path``, a regular file that can be read."""
-    arg = _Arg(name, path)
+def _existing(arg: _Arg) -> os.stat_result:
+    """The stat of an input ``arg`` that exists; PathError naming what stands in its way otherwise."""
     where, st = arg.existing_ancestor()
     if where != arg.path:
         if not stat.S_ISDIR(st.st_mode):
             raise arg.not_a_directory(where, st)
         raise arg.error("does not exist")
+    return st
+
+
+def input_file(name: str, path: Path | str) -> Path:
+    """``path``, a regular file that can be read."""
+    arg = _Arg(name, path)
+    st = _existing(arg)
     if not stat.S_ISREG(st.st_mode):
         raise arg.error(f"is {file_kind(st.st_mode)}, not a regular file")
     try:
@@ -107,13 +113,9 @@ def input_file(name: str, path: Path | str) -> Path:
 def input_dir(name: str, path: Path | str) -> Path:
     """``path``, a directory that can be listed."""
     arg = _Arg(name, path)
-    where, st = arg.existing_ancestor()
-    if where != arg.path:
-        if not stat.S_ISDIR(st.st_mode):
-            raise arg.not_a_directory(where, st)
-        raise arg.error("does not exist")
+    st = _existing(arg)
     if not stat.S_ISDIR(st.st_mode):
-        raise arg.not_a_directory(where, st)
+        raise arg.not_a_directory(arg.path, st)
     if not os.access(arg.path, os.R_OK | os.X_OK):
         raise arg.error("cannot be read (permission denied)")
     return arg.path
