@@ -53,24 +53,29 @@ def _twist_norm(msg) -> float:
 
 
 class Driver:
-    """A camera driver as usb_cam publishes: camera_info then image_raw, both sensor-data QoS."""
+    """A camera driver as usb_cam publishes: camera_info then image_raw, both sensor-data QoS.
+
+    As a camera, it images the newest pose and never a backlog (a depth-1 subscription), and it renders
+    with 2 x 2 samples per pixel: the renderer's default 6 x 6 costs about 40 ms per frame through the
+    lens, more than a 30 Hz period, and this process runs the whole pipeline on one thread.
+    """
 
     def __init__(self, context):
         import cv2
         import rclpy
         from geometry_msgs.msg import PoseStamped
-        from rclpy.qos import qos_profile_sensor_data
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from sensor_msgs.msg import CameraInfo, Image
 
         from vs_core.lens import Distortion
         from vs_core.scene import Scene
         from vs_graph import contract
         from vs_graph.image_conversion import array_to_image
-        from vs_sim.render import MarkerRenderer, Sensor
+        from vs_sim.render import Appearance, MarkerRenderer, Sensor
 
         self._cv2, self._array_to_image = cv2, array_to_image
         self.renderer = MarkerRenderer(Sensor(WIDTH, HEIGHT, FX, FY, CX, CY, Distortion("plumb_bob", DISTORTION)),
-                                       scene=Scene(goal_depth_m=GOAL_DEPTH_M))
+                                       scene=Scene(goal_depth_m=GOAL_DEPTH_M), appearance=Appearance(supersampling=2))
         self.node = n = rclpy.create_node("usb_cam", context=context)
         self.info = CameraInfo(width=WIDTH, height=HEIGHT, distortion_model="plumb_bob", d=list(DISTORTION),
                                k=[FX, 0.0, CX, 0.0, FY, CY, 0.0, 0.0, 1.0],
@@ -78,7 +83,8 @@ class Driver:
                                p=[FX, 0.0, CX, 0.0, 0.0, FY, CY, 0.0, 0.0, 0.0, 1.0, 0.0])
         self._image_pub = n.create_publisher(Image, "image_raw", qos_profile_sensor_data)
         self._info_pub = n.create_publisher(CameraInfo, "camera_info", qos_profile_sensor_data)
-        n.create_subscription(PoseStamped, "/sim/" + contract.CAMERA_POSE, self._on_pose, contract.STREAM)
+        newest = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        n.create_subscription(PoseStamped, "/sim/" + contract.CAMERA_POSE, self._on_pose, newest)
         self.frames = 0
 
     def _on_pose(self, msg) -> None:
