@@ -18,8 +18,8 @@
    both processes. A lockstep step is at least one such round trip (features out, twist back) and
    costs one per further message delivered. "inside one process": the same between two nodes of this
    process on one EventsExecutor (the composed worker's case).
-4. latency: a ControllerNode in this process, stepped with EventsExecutor.spin_once as its executable
-   does, fed at RATE_HZ over best-effort QoS by a stand-in camera in another process; the time from
+4. latency: a ControllerNode in this process, spun in slices as its executable
+   does (vs_graph.runtime.run_nodes), fed at RATE_HZ over best-effort QoS by a stand-in camera in another process; the time from
    the feature message's callback to the twist published (``ControllerNode.latencies``); median, p99.
    ``law`` is the vs_core law call alone on the same input (batch of one), for comparison.
 
@@ -184,6 +184,7 @@ def echo(seconds: float) -> None:
     """--echo mode: answer every message on ``ping`` with the same bytes on ``pong``."""
     import rclpy
     from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
     from std_msgs.msg import UInt8MultiArray
 
     from vs_graph import contract
@@ -195,9 +196,34 @@ def echo(seconds: float) -> None:
     executor = EventsExecutor()
     executor.add_node(node)
     end = time.monotonic() + seconds
-    while time.monotonic() < end and rclpy.ok():
-        executor.spin_once(timeout_sec=0.1)
+    never = Future()
+    while time.monotonic() < end and rclpy.ok():  # as vs_graph.runtime.run_nodes spins a node
+        executor.spin_until_future_complete(never, timeout_sec=0.1)
     rclpy.try_shutdown()
+
+
+class _Bounce:
+    """``rounds`` round trips in a row: each pong publishes the next ping, in the executor's own loop
+    (spun as vs_graph.runtime.run_nodes spins the nodes)."""
+
+    def __init__(self, pub):
+        self.pub, self.left, self.done = pub, 0, None
+
+    def __call__(self, executor, payload: bytes, rounds: int) -> None:
+        from rclpy.task import Future
+
+        self.payload, self.left, self.done = payload, rounds, Future()
+        self.pub.publish(payload)
+        executor.spin_until_future_complete(self.done, timeout_sec=60.0)
+        if not self.done.done():
+            raise RuntimeError(f"ping-pong stalled with {self.left} round trips to go")
+
+    def on_pong(self, _msg) -> None:
+        self.left -= 1
+        if self.left > 0:
+            self.pub.publish(self.payload)
+        elif not self.done.done():
+            self.done.set_result(True)
 
 
 def floor(rounds: int) -> tuple[float, float]:
@@ -220,8 +246,8 @@ def floor(rounds: int) -> tuple[float, float]:
     try:
         node = rclpy.create_node("bench_ping", context=context)
         pub = node.create_publisher(UInt8MultiArray, "ping", contract.STREAM)
-        got = []
-        node.create_subscription(UInt8MultiArray, "pong", got.append, contract.STREAM, raw=True)
+        bounce = _Bounce(pub)
+        node.create_subscription(UInt8MultiArray, "pong", bounce.on_pong, contract.STREAM, raw=True)
         executor = EventsExecutor(context=context)
         executor.add_node(node)
         payload = serialize_message(UInt8MultiArray(data=bytes(160)))  # about a FeaturePoints message
@@ -229,17 +255,9 @@ def floor(rounds: int) -> tuple[float, float]:
         while not (pub.get_subscription_count() and node.count_publishers("pong")) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
 
-        def bounce(n):
-            for _ in range(n):
-                target = len(got) + 1
-                pub.publish(payload)
-                while len(got) < target:
-                    executor.spin_once(timeout_sec=1.0)
-                got.clear()
-
-        bounce(500)  # warm-up
+        bounce(executor, payload, 500)  # warm-up
         cpu0, peer0, t0 = time.process_time(), _cpu_s(peer.pid), time.perf_counter()
-        bounce(rounds)
+        bounce(executor, payload, rounds)
         wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0 + _cpu_s(peer.pid) - peer0
         return rounds / wall, cpu / rounds * 1e3
     finally:
@@ -272,8 +290,8 @@ def floor_inside(rounds: int) -> tuple[float, float]:
         pong_pub = echo_node.create_publisher(UInt8MultiArray, "pong", contract.STREAM)
         echo_node.create_subscription(UInt8MultiArray, "ping", pong_pub.publish, contract.STREAM, raw=True)
         pub = ping.create_publisher(UInt8MultiArray, "ping", contract.STREAM)
-        got = []
-        ping.create_subscription(UInt8MultiArray, "pong", got.append, contract.STREAM, raw=True)
+        bounce = _Bounce(pub)
+        ping.create_subscription(UInt8MultiArray, "pong", bounce.on_pong, contract.STREAM, raw=True)
         executor = EventsExecutor(context=context)
         executor.add_node(ping)
         executor.add_node(echo_node)
@@ -282,16 +300,9 @@ def floor_inside(rounds: int) -> tuple[float, float]:
         while not (pub.get_subscription_count() and pong_pub.get_subscription_count()) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
 
-        def bounce(n):
-            for _ in range(n):
-                pub.publish(payload)
-                while not got:
-                    executor.spin_once(timeout_sec=1.0)
-                got.clear()
-
-        bounce(500)
+        bounce(executor, payload, 500)
         cpu0, t0 = time.process_time(), time.perf_counter()
-        bounce(rounds)
+        bounce(executor, payload, rounds)
         return rounds / (time.perf_counter() - t0), (time.process_time() - cpu0) / rounds * 1e3
     finally:
         rclpy.try_shutdown(context=context)
@@ -351,6 +362,7 @@ def latency(method: str, seconds: float) -> tuple[float, float, int]:
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
     from sensor_msgs.msg import CameraInfo
     from vs_interfaces.msg import FeaturePoints
 
@@ -358,6 +370,7 @@ def latency(method: str, seconds: float) -> tuple[float, float, int]:
     from vs_core.scene import Scene
     from vs_graph import contract
     from vs_graph.convert import Intrinsics, fill_points
+    from vs_graph.runtime import SPIN_TIMEOUT_S
     from vs_orchestrator import graph
 
     domains, locks = graph.claim_domains(1)
@@ -385,8 +398,9 @@ def latency(method: str, seconds: float) -> tuple[float, float, int]:
             executor.spin_once(timeout_sec=0.05)
         node.latencies.clear()
         end = time.monotonic() + seconds
+        never = Future()
         while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_until_future_complete(never, timeout_sec=SPIN_TIMEOUT_S)
         lat = np.array(node.latencies) * 1e3
         return float(np.median(lat)), float(np.percentile(lat, 99)), lat.size
     finally:

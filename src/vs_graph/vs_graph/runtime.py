@@ -1,8 +1,10 @@
 """The process around a node: init, a stepped executor loop, a clean shutdown on SIGINT/SIGTERM.
 
 ``EventsExecutor.spin()`` is broken in the PyPI wheels (busy loop, ignores shutdown), so every node
-steps ``spin_once`` in a loop that also watches the context and, when started by the orchestrator,
-its parent process (``VS_PARENT_PID``): a node never outlives the orchestrator that started it.
+spins in slices of SPIN_TIMEOUT_S (``spin_until_future_complete`` of a future never done: the executor's
+own C++ loop dispatches the callbacks, a third less CPU per message than a Python loop of ``spin_once``,
+benchmarks/README.md) between which it watches the context, the stop signals and, when started by the
+orchestrator, its parent process (``VS_PARENT_PID``): a node never outlives the orchestrator that started it.
 
 Bad input at start-up (an argument, a ``--params-file``, a parameter) ends the process with exit code
 2 and one line on stderr naming it; an internal error with its traceback and exit code 3.
@@ -25,6 +27,7 @@ from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
 from vs_graph.params import ParameterError
@@ -180,8 +183,8 @@ def run_node(make_node: Callable[[Context], object], args: list[str] | None = No
     ``args``: the command line, program name first (None: sys.argv). Returns the process exit code: 0
     after a clean shutdown; 2 when an argument, a params file or a parameter is invalid (one line on
     stderr names it and its bound); 3 after an internal error (its traceback). The node's ``close()``
-    (if any) runs before it is destroyed. SIGINT and SIGTERM only set a flag that the loop sees after
-    the current callback (rclpy's own handlers raise KeyboardInterrupt inside whatever callback runs,
+    (if any) runs before it is destroyed. SIGINT and SIGTERM only set a flag that the loop sees within
+    SPIN_TIMEOUT_S (rclpy's own handlers raise KeyboardInterrupt inside whatever callback runs,
     which the executor then logs as fatal).
     DDS discovery stays on this host unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise (export
     SUBNET to reach a camera or an arm on another machine).
@@ -210,8 +213,9 @@ def run_nodes(factories: Sequence[Callable[[Context], object]], args: list[str] 
             executor.add_node(node)
         watch = ParentWatch.from_env()
         profile = _profiler(name)
+        never = Future()  # the executor's own loop runs the callbacks; this one checks the stop conditions
         while not stop and context.ok() and not watch.gone():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+            executor.spin_until_future_complete(never, timeout_sec=SPIN_TIMEOUT_S)
         if profile is not None:
             profile()
     except (ArgumentError, ParameterError) as exc:
