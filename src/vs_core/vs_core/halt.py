@@ -8,6 +8,7 @@ and by the metrics node (one), so both apply the same criteria with the same cod
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -231,3 +232,160 @@ def observe(
         max_camera_rotation_deg=np.maximum(tracker.max_camera_rotation_deg, rotation_deg),
         halt=halt,
     )
+
+
+# --- one episode on Python floats ----------------------------------------------------------------
+
+_BLOCK = 128
+"""numpy's pairwise summation: blocks of at most this many elements are summed by 8 partial sums."""
+
+
+def _sum(a: list) -> float:
+    """Sum of floats ``a`` (n >= 1) in np.add.reduce's order (sequential below 8 elements, then 8 partial
+    sums per block of up to 128, blocks halved pairwise), hence its value bit for bit."""
+    n = len(a)
+    if n < 8:
+        s = a[0]
+        for x in a[1:]:
+            s = s + x
+        return s
+    if n <= _BLOCK:
+        r = a[:8]
+        m = n - n % 8
+        for i in range(8, m, 8):
+            r = [r[j] + a[i + j] for j in range(8)]
+        s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for x in a[m:]:
+            s = s + x
+        return s
+    half = n // 2
+    half -= half % 8
+    return _sum(a[:half]) + _sum(a[half:])
+
+
+def _max(a: float, b: float) -> float:
+    """np.maximum of two floats (NaN when either is)."""
+    return a if a >= b or a != a else b
+
+
+def _min(a: float, b: float) -> float:
+    """np.minimum of two floats (NaN when either is)."""
+    return a if a <= b or a != a else b
+
+
+def _norms(f: list, f_star: list | None = None) -> list:
+    """||f_i|| (or ||f_i - f*_i||) of points [(u, v), ...] [px], as ``point_norms`` rounds them."""
+    if f_star is None:
+        return [math.sqrt(u * u + v * v) for u, v in f]
+    out = []
+    for (u, v), (us, vs) in zip(f, f_star):
+        du, dv = u - us, v - vs
+        out.append(math.sqrt(du * du + dv * dv))
+    return out
+
+
+@dataclass
+class FloatTracker:
+    """The ``Tracker`` of one episode on Python floats: the metrics node's batch of one, without numpy's
+    cost per call. ``observe`` updates it in place with the values, bit for bit, that ``observe`` gives
+    that episode's row of a batch (tests/test_halt.py holds it to them); ``tracker()`` is that row.
+
+    Points are sequences of (u, v) pairs [px] (N of them), depths (N,) [m], T_wc rows (at least the
+    first three of the 4 x 4 pose, each of four floats) [m]; fields as ``Tracker``'s, errors the ring of
+    the last W + 1 measured errors."""
+
+    iteration: int
+    errors: list
+    fov_limit: list
+    final_error_px: float
+    final_error_true_px: float
+    max_feature_excursion_px: float
+    max_camera_excursion_m: float
+    max_camera_rotation_deg: float
+    halt: int
+
+    @classmethod
+    def start(cls, criteria: HaltCriteria, f_true0) -> "FloatTracker":
+        """Before measurement 0, for noise-free start features f_true0 [(u, v), ...] [px]."""
+        fov = float(criteria.fov_px)
+        nan = float("nan")
+        return cls(iteration=-1, errors=[nan] * (criteria.steady_iterations + 1),
+                   fov_limit=[_max(fov, r) for r in _norms(f_true0)], final_error_px=nan, final_error_true_px=nan,
+                   max_feature_excursion_px=0.0, max_camera_excursion_m=0.0, max_camera_rotation_deg=0.0,
+                   halt=int(Halt.RUNNING))
+
+    def observe(self, criteria: HaltCriteria, f_measured, f_true, f_star, z_true, T_wc,
+                sensor: Sensor | None = None) -> Halt:
+        """Take the next measurement (the arguments of ``observe`` for one episode, as floats); return its halt."""
+        k = self.iteration + 1
+        n = len(f_true)
+        if not n or len(f_measured) != n or len(f_star) != n or len(z_true) != n:
+            raise ValueError(f"FloatTracker.observe: {len(f_measured)} measured, {n} true, {len(f_star)} goal "
+                             f"points and {len(z_true)} depths; wanted the same number, at least one")
+        e = _sum(_norms(f_measured, f_star)) / n
+        e_true = _sum(_norms(f_true, f_star)) / n
+        errors = self.errors
+        errors[k % len(errors)] = e
+
+        (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z) = T_wc[0], T_wc[1], T_wc[2]
+        camera_m = math.sqrt(x * x + y * y + z * z)
+        a, b, c = r21 - r12, r02 - r20, r10 - r01
+        cos = (r00 + r11 + r22 - 1.0) / 2.0
+        # np.arctan2 (not math.atan2): numpy may use its own SIMD atan2, and a batch's row must match
+        rotation_deg = float(np.arctan2(math.sqrt(a * a + b * b + c * c) / 2.0, cos)) * (180.0 / math.pi)
+        radius = _norms(f_true)
+        behind = any(d <= 0.0 for d in z_true)
+        feature_px = 0.0
+        if not behind:
+            feature_px = radius[0]
+            for r in radius[1:]:
+                feature_px = _max(feature_px, r)
+
+        started = k >= 1
+        if started and camera_m > criteria.retreat_m:
+            halt = Halt.DIVERGED_RETREAT
+        elif started and behind:
+            halt = Halt.DIVERGED_DEPTH
+        elif sensor is not None and _off_sensor(sensor, f_true, z_true):
+            halt = Halt.LEFT_IMAGE
+        elif started and any(r > limit for r, limit in zip(radius, self.fov_limit)):
+            halt = Halt.DIVERGED_FOV
+        elif e < criteria.success_px:
+            halt = Halt.SUCCESS
+        elif k >= criteria.steady_iterations and _spread(errors) < criteria.steady_px:
+            halt = Halt.STEADY
+        elif k >= criteria.max_iterations:
+            halt = Halt.MAX_ITERATIONS
+        else:
+            halt = Halt.RUNNING
+
+        self.iteration, self.final_error_px, self.final_error_true_px = k, e, e_true
+        self.max_feature_excursion_px = _max(self.max_feature_excursion_px, feature_px)
+        self.max_camera_excursion_m = _max(self.max_camera_excursion_m, camera_m)
+        self.max_camera_rotation_deg = _max(self.max_camera_rotation_deg, rotation_deg)
+        self.halt = int(halt)
+        return halt
+
+    def tracker(self) -> Tracker:
+        """This episode as a ``Tracker`` of batch (1,)."""
+        return Tracker(iteration=np.array([self.iteration], dtype=np.int64), errors=np.array([self.errors]),
+                       fov_limit=np.array([self.fov_limit]), final_error_px=np.array([self.final_error_px]),
+                       final_error_true_px=np.array([self.final_error_true_px]),
+                       max_feature_excursion_px=np.array([self.max_feature_excursion_px]),
+                       max_camera_excursion_m=np.array([self.max_camera_excursion_m]),
+                       max_camera_rotation_deg=np.array([self.max_camera_rotation_deg]),
+                       halt=np.array([self.halt], dtype=np.int8))
+
+
+def _spread(errors: list) -> float:
+    """max - min of the error ring, NaN when any is (as observe's chain of np.maximum and np.minimum)."""
+    hi = lo = errors[0]
+    for e in errors[1:]:
+        hi, lo = _max(hi, e), _min(lo, e)
+    return hi - lo
+
+
+def _off_sensor(sensor: Sensor, f_true, z_true) -> bool:
+    """Whether a true point [(u, v), ...] lies off the sensor or at a depth <= 0 (``Sensor.contains``)."""
+    hw, hh = sensor.width_px / 2.0, sensor.height_px / 2.0
+    return any(not (-hw <= u < hw and -hh <= v < hh and d > 0.0) for (u, v), d in zip(f_true, z_true))

@@ -1,9 +1,11 @@
 """The halt criteria and metrics of one episode, fed one measurement at a time (no rclpy here).
 
-A thin wrapper of vs_core.halt (``Tracker``, ``observe``, ``law_failure_halt``) on a batch of one,
-called exactly as vs_core.engine.run calls it, so the metrics node, a bag replay and the batch
-engine apply the same criteria with the same code. Arrays: features (N, 2) [px] in core
-coordinates, depths (N,) [m], camera pose T_wc (4, 4) in the goal frame. A measurement whose measured
+A thin wrapper of vs_core.halt on one episode: ``FloatTracker``, the criteria of ``observe`` on
+Python floats, bit for bit what vs_core.engine.run's batched ``observe`` gives that episode (a numpy
+call per quantity costs microseconds at a batch of one), and ``law_failure_halt``; so the metrics
+node, a bag replay and the batch engine apply the same criteria. Inputs: features (N, 2) [px] in core
+coordinates, depths (N,) [m], camera pose T_wc (4, 4) in the goal frame, as arrays or nested lists
+(the node's, cheaper). A measurement whose measured
 features never came is observed with them NaN: judged on the true state alone (divergence,
 max_iterations), never a success or part of a steady window.
 """
@@ -16,7 +18,7 @@ from vs_interfaces.msg import ControllerStatus
 from vs_core.arm import servo_step
 from vs_core.camera import Sensor
 from vs_core.engine import METRICS
-from vs_core.halt import Halt, HaltCriteria, Tracker, law_failure_halt, observe
+from vs_core.halt import FloatTracker, Halt, HaltCriteria, Tracker, law_failure_halt
 from vs_core.platforms import ARM_METRICS, ArmMetrics, ArmPlatform, PlatformState
 
 
@@ -39,8 +41,10 @@ class EpisodeMetrics:
         self.criteria = criteria
         self.sensor = sensor
         self.f_star = np.asarray(f_star, dtype=float)[None]
+        self._f_star = self.f_star[0].tolist()
         self.lockstep = bool(lockstep)
-        self.tracker: Tracker | None = None
+        self.state: FloatTracker | None = None
+        """The halt state (None before measurement 0)."""
         self.halt = Halt.RUNNING
         self.stale_answers = 0
         """Measurements the controller answered with STALE_INPUT."""
@@ -50,30 +54,33 @@ class EpisodeMetrics:
         self._q: np.ndarray | None = None
 
     @property
+    def tracker(self) -> Tracker | None:
+        """The halt state as vs_core's ``Tracker`` of batch (1,) (None before measurement 0)."""
+        return None if self.state is None else self.state.tracker()
+
+    @property
     def iteration(self) -> int:
         """Index of the last measurement observed (-1 before the first)."""
-        return -1 if self.tracker is None else int(self.tracker.iteration[0])
+        return -1 if self.state is None else self.state.iteration
 
     @property
     def error_px(self) -> float:
-        return float("nan") if self.tracker is None else float(self.tracker.final_error_px[0])
+        return float("nan") if self.state is None else self.state.final_error_px
 
-    def observe(self, f_measured: np.ndarray, f_true: np.ndarray, z_true: np.ndarray, T_wc: np.ndarray,
-                q: np.ndarray | None = None) -> Halt:
+    def observe(self, f_measured, f_true, z_true, T_wc, q: np.ndarray | None = None) -> Halt:
         """Apply the halt criteria to the next measurement (on the arm with its joints q (6,) [rad]); return
         its halt (RUNNING to go on)."""
-        f_true = np.asarray(f_true, dtype=float)[None]
-        first = self.tracker is None
+        f_true = _floats(f_true)
+        first = self.state is None
         if first:
-            self.tracker = Tracker.start(self.criteria, f_true)
-        self.tracker = observe(self.tracker, self.criteria, np.asarray(f_measured, dtype=float)[None], f_true,
-                               self.f_star, np.asarray(z_true, dtype=float)[None], np.asarray(T_wc, dtype=float)[None],
-                               self.sensor)
-        self.halt = Halt(int(self.tracker.halt[0]))
+            self.state = FloatTracker.start(self.criteria, f_true)
+        self.halt = self.state.observe(self.criteria, _floats(f_measured), f_true, self._f_star, _floats(z_true),
+                                       _floats(T_wc), self.sensor)
         if self.platform is not None:
             self._q = np.asarray(q, dtype=float)[None]
             if first:
-                self.arm = ArmMetrics.start(self.platform, PlatformState(np.asarray(T_wc)[None], self._q), self.reachable)
+                T = np.asarray(T_wc, dtype=float)[None]
+                self.arm = ArmMetrics.start(self.platform, PlatformState(T, self._q), self.reachable)
                 if not self.reachable[0]:
                     self.halt = Halt.UNREACHABLE_START
         return self.halt
@@ -114,13 +121,18 @@ class EpisodeMetrics:
     def row(self) -> dict:
         """iterations, the five metrics, halt_reason and the ``ARM_METRICS`` (NaN metrics when nothing was
         observed; the arm's NaN on the free camera)."""
-        if self.tracker is None:
+        if self.state is None:
             out = {name: float("nan") for name in METRICS}
             out["iterations"] = 0
         else:
             out = {"iterations": self.iteration}
-            out.update({name: getattr(self.tracker, name)[0].item() for name in METRICS[1:]})
+            out.update({name: getattr(self.state, name) for name in METRICS[1:]})
         out["halt_reason"] = self.halt.label
         columns = None if self.arm is None else self.arm.columns(self.reachable)
         out.update({name: float("nan") if columns is None else columns[name][0].item() for name in ARM_METRICS})
         return out
+
+
+def _floats(a) -> list:
+    """An array as nested lists of floats (lists pass as they are)."""
+    return a if isinstance(a, list) else np.asarray(a, dtype=float).tolist()

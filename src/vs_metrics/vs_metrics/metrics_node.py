@@ -70,6 +70,7 @@ ABORT_REASONS = {h.label: h for h in (Halt.NODE_DIED, Halt.NO_FEATURES)}
 SIMULATOR_HALTS = {h.label: h for h in (Halt.STOPPED, Halt.JOINT_LIMIT, Halt.SINGULARITY)}
 """The halt reasons of the simulator's episode_stopped notices (the arm's only at a fixed rate)."""
 """The halt reasons abort_episode takes (vs_interfaces/AbortEpisode)."""
+NAN = float("nan")
 MAX_BUFFERED = 4096
 """Messages kept per stream while waiting for the rest of their measurement (or for their episode)."""
 PATIENCE_CHECK_S = 0.05
@@ -339,25 +340,25 @@ class MetricsNode(Node):
                                                  f"{k - 1} and {k} match no measurement (first at {older[0]} ns)")
                 for s_ in older:
                     del self._stamped["features"][s_]
-            f_true = self._camera.to_core(true[0].u, true[0].v)
+            # EpisodeMetrics takes nested lists of floats (its float path) as it takes arrays
+            f_true = self._camera.to_core(true[0].u, true[0].v).tolist()
             if meas is None:
                 rec.missed += 1
                 self.get_logger().warning(f"episode {rec.info.episode}: no measured features stamped {stamp} ns came "
                                           f"for measurement {k}: judged on its true state alone",
                                           throttle_duration_sec=1.0)
-                f_measured = np.full_like(f_true, np.nan)
+                f_measured = [(NAN, NAN)] * len(f_true)
             else:
-                f_measured = self._camera.to_core(meas[0].u, meas[0].v)
+                f_measured = self._camera.to_core(meas[0].u, meas[0].v).tolist()
                 rec.paired.add(stamp)
                 del self._stamped["features"][stamp]
             _, _, position, quaternion = wire.decode_pose(pose[1])
-            T = np.eye(4)
-            T[:3, :3] = matrix_from_quaternion(*quaternion)
-            T[:3, 3] = position
+            T = [row + [p] for row, p in zip(matrix_from_quaternion(*quaternion).tolist(), position)]
+            T.append([0.0, 0.0, 0.0, 1.0])
             q = None
             if rec.info.platform == "arm":
                 q = wire.decode_joint_state(self._stamped["joints"][stamp][1])[2]
-            halt = rec.metrics.observe(f_measured, f_true, true[0].depth, T, q)
+            halt = rec.metrics.observe(f_measured, f_true, true[0].depth.tolist(), T, q)
             rec.stamp, rec.waiting_since = stamp, None
             del self._points["features_true"][(rec.info.episode, k)]
             del self._stamped["pose"][stamp]
@@ -488,7 +489,7 @@ class MetricsNode(Node):
                                       f"{rec.missed} measurement(s) without measured features, {rec.unmatched} "
                                       f"measured feature message(s) of no measurement, {rec.metrics.stale_answers} "
                                       "STALE_INPUT answer(s) of the controller")
-        result.header.stamp = to_stamp(rec.stamp if rec.metrics.tracker is not None else stamp_ns(i.header.stamp))
+        result.header.stamp = to_stamp(rec.stamp if rec.metrics.state is not None else stamp_ns(i.header.stamp))
         rec.done = True
         self._finished.add(i.episode)
         self._write(rec, "result", stamp_ns(result.header.stamp), serialize_message(result))
