@@ -20,7 +20,7 @@ STAMPS = [0, 1, 1_031_250_000, 2**31 * 1_000_000_000 - 1]
 
 
 @pytest.mark.parametrize("frame", FRAMES)
-@pytest.mark.parametrize("n, with_depth", [(0, False), (1, True), (4, True), (4, False), (7, True)])
+@pytest.mark.parametrize("n, with_depth", [(0, False), (1, True), (4, True), (4, False), (7, True), (100, True)])
 def test_feature_points(frame, n, with_depth):
     rng = np.random.default_rng(n + len(frame))
     u, v = rng.normal(size=n) * 300, rng.normal(size=n) * 300
@@ -36,6 +36,10 @@ def test_feature_points(frame, n, with_depth):
         assert (got.stamp, got.frame_id, got.episode, got.iteration) == (stamp, frame, 4_000_000_000, 17)
         for a, b in ((got.u, u), (got.v, v), (got.depth, depth)):
             assert a.tobytes() == np.asarray(b, float).tobytes()  # bit for bit, -0.0 included
+        floats = wire.decode_feature_floats(serialize_message(msg))
+        assert floats[:4] == (stamp, frame, 4_000_000_000, 17)
+        for a, b in ((floats.u, u), (floats.v, v), (floats.depth, depth)):
+            assert type(a) is tuple and np.array(a, float).tobytes() == np.asarray(b, float).tobytes()
 
 
 def test_non_finite_values_travel():
@@ -102,3 +106,16 @@ def test_episode_progress(halt):
 def test_not_cdr_is_refused():
     with pytest.raises(cdr.Unsupported):
         wire.decode_features(b"\x00\x00\x00\x00" + bytes(40))
+
+
+def test_both_feature_decoders_refuse_what_is_cut_short_or_counts_beyond_its_bytes():
+    data = wire.encode_features(5, "camera", 1, 9, [1.0, 2.0], [3.0, 4.0], [1.5, 2.5])
+    for end in range(len(data)):
+        for decode in (wire.decode_features, wire.decode_feature_floats):
+            with pytest.raises(cdr.DecodeError):
+                decode(data[:end])
+    at = data.index(bytes([2, 0, 0, 0]), 24)  # the count of u
+    bad = data[:at] + (1 << 31).to_bytes(4, "little") + data[at + 4:]
+    for decode in (wire.decode_features, wire.decode_feature_floats):
+        with pytest.raises(cdr.DecodeError):
+            decode(bad)

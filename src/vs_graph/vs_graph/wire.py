@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -72,6 +73,40 @@ def decode_features(data: bytes) -> Features:
     stamp, frame = r.header()
     episode, iteration = r.unpack(_U32X2)
     return Features(stamp, frame, episode, iteration, r.f64seq(), r.f64seq(), r.f64seq())
+
+
+class FeatureFloats(NamedTuple):
+    """A decoded vs_interfaces/FeaturePoints on Python floats: stamp [ns], frame, episode, iteration,
+    u, v, depth tuples (N,) (a consumer on floats, the metrics node, makes no numpy call)."""
+
+    stamp: int
+    frame_id: str
+    episode: int
+    iteration: int
+    u: tuple
+    v: tuple
+    depth: tuple
+
+
+def decode_feature_floats(data: bytes) -> FeatureFloats:
+    """``decode_features``'s values (the same bits, the same DecodeErrors) as tuples of floats."""
+    r = Reader(data)
+    stamp, frame = r.header()
+    episode, iteration = r.unpack(_U32X2)
+    return FeatureFloats(stamp, frame, episode, iteration, _f64s(r), _f64s(r), _f64s(r))
+
+
+_F64_RUNS = [struct.Struct(f"<{n}d") for n in range(65)]
+
+
+def _f64s(r: Reader) -> tuple:
+    """A sequence<float64> as a tuple of floats."""
+    (n,) = r.unpack(_U32)
+    if not n:
+        return ()
+    if n > len(r.data):
+        raise DecodeError(f"sequence of {n} float64 in a message of {len(r.data)} bytes")
+    return r.unpack(_F64_RUNS[n] if n < len(_F64_RUNS) else struct.Struct(f"<{n}d"), align=8)
 
 
 # --- rosgraph_msgs/Clock -------------------------------------------------------------------------------

@@ -133,6 +133,6 @@ class EpisodeMetrics:
         return out
 
 
-def _floats(a) -> list:
-    """An array as nested lists of floats (lists pass as they are)."""
-    return a if isinstance(a, list) else np.asarray(a, dtype=float).tolist()
+def _floats(a):
+    """An array as nested lists of floats (lists and tuples pass as they are)."""
+    return a if isinstance(a, (list, tuple)) else np.asarray(a, dtype=float).tolist()

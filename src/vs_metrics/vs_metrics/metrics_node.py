@@ -133,7 +133,7 @@ class MetricsNode(Node):
         self._latched: dict[str, bytes] = {}
         self._stops: dict[int, tuple[int, Halt]] = {}
         """episode -> its last measurement and the reason, of episode_stopped notices that came before their EpisodeInfo."""
-        # features_true: (episode, iteration) -> (wire.Features, bytes); the rest: stamp -> (decoded, bytes)
+        # features_true: (episode, iteration) -> (wire.FeatureFloats, bytes); the rest: stamp -> (decoded, bytes)
         self._points: dict[str, dict] = {"features_true": {}}
         self._stamped: dict[str, dict] = {"features": {}, "pose": {}, "twist": {}, "status": {}, "markers": {},
                                           "joints": {}}
@@ -238,7 +238,7 @@ class MetricsNode(Node):
 
     def _on_points(self, kind: str, data: bytes) -> None:
         try:
-            msg = wire.decode_features(data)
+            msg = wire.decode_feature_floats(data)
         except cdr.DecodeError as exc:
             self._undecodable(kind, exc)
             return
@@ -253,7 +253,7 @@ class MetricsNode(Node):
         """Measured features, kept by stamp until the measurement of that stamp is judged. A copy of one
         already paired (a resend) is dropped; one older than the last measurement judged matches none."""
         try:
-            msg = wire.decode_features(data)
+            msg = wire.decode_feature_floats(data)
         except cdr.DecodeError as exc:
             self._undecodable("features", exc)
             return
@@ -340,8 +340,7 @@ class MetricsNode(Node):
                                                  f"{k - 1} and {k} match no measurement (first at {older[0]} ns)")
                 for s_ in older:
                     del self._stamped["features"][s_]
-            # EpisodeMetrics takes nested lists of floats (its float path) as it takes arrays
-            f_true = self._camera.to_core(true[0].u, true[0].v).tolist()
+            f_true = self._core_points(true[0])
             if meas is None:
                 rec.missed += 1
                 self.get_logger().warning(f"episode {rec.info.episode}: no measured features stamped {stamp} ns came "
@@ -349,7 +348,7 @@ class MetricsNode(Node):
                                           throttle_duration_sec=1.0)
                 f_measured = [(NAN, NAN)] * len(f_true)
             else:
-                f_measured = self._camera.to_core(meas[0].u, meas[0].v).tolist()
+                f_measured = self._core_points(meas[0])
                 rec.paired.add(stamp)
                 del self._stamped["features"][stamp]
             _, _, position, quaternion = wire.decode_pose(pose[1])
@@ -358,7 +357,7 @@ class MetricsNode(Node):
             q = None
             if rec.info.platform == "arm":
                 q = wire.decode_joint_state(self._stamped["joints"][stamp][1])[2]
-            halt = rec.metrics.observe(f_measured, f_true, true[0].depth.tolist(), T, q)
+            halt = rec.metrics.observe(f_measured, f_true, true[0].depth, T, q)
             rec.stamp, rec.waiting_since = stamp, None
             del self._points["features_true"][(rec.info.episode, k)]
             del self._stamped["pose"][stamp]
@@ -373,6 +372,13 @@ class MetricsNode(Node):
                 self._finish(rec)
                 return
             rec.awaiting_control = True
+
+    def _core_points(self, msg: wire.FeatureFloats) -> list:
+        """Core features [(u, v), ...] [px] of a FeaturePoints (``Intrinsics.to_core``'s values, as floats:
+        EpisodeMetrics runs on floats)."""
+        if self._camera.is_core and len(msg.u) == len(msg.v):
+            return list(zip(msg.u, msg.v))
+        return self._camera.to_core(msg.u, msg.v).tolist()
 
     def _measurement(self, rec: Record, k: int):
         """Measurement k's (features_true, camera_pose, /clock bytes in lockstep or None, measured features
