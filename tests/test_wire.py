@@ -94,7 +94,7 @@ def test_controller_status(method, text):
     assert math.isnan(nan.error_px)
 
 
-@pytest.mark.parametrize("halt", ["running", "success", "no_valid_decomposition"])
+@pytest.mark.parametrize("halt", ["running", "success", "no_valid_decomposition"] + ["x" * n for n in range(9)])
 def test_episode_progress(halt):
     msg = EpisodeProgress(episode=3, iteration=299, halt_reason=halt, error_px=0.75)
     msg.header.stamp = to_stamp(42)

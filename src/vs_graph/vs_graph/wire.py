@@ -198,13 +198,18 @@ def decode_status(data: bytes) -> Status:
 
 # --- vs_interfaces/EpisodeProgress ---------------------------------------------------------------------
 
+_PROGRESS_HEAD = struct.Struct("<4siII4xIII")
+"""EpisodeProgress up to its halt_reason's bytes: encapsulation, stamp, frame_id "" (length 1, NUL, padding),
+episode, iteration, the length of halt_reason."""
+
+
 def encode_progress(stamp: int, episode: int, iteration: int, halt_reason: str, error_px: float) -> bytes:
-    w = Writer()
-    w.header(stamp, "")
-    w.pack(_U32X2, episode, iteration)
-    w.string(halt_reason)
-    w.pack(_F64, error_px, align=8)
-    return w.bytes()
+    # Laid out in one go (the metrics node sends one a step): Writer's bytes, field by field
+    sec, nanosec = divmod(int(stamp), NS_PER_S)
+    text = halt_reason.encode()
+    end = _PROGRESS_HEAD.size + len(text) + 1
+    return b"".join((_PROGRESS_HEAD.pack(ENCAPSULATION, sec, nanosec, 1, episode, iteration, len(text) + 1), text,
+                     b"\x00" * (1 + (HEADER_SIZE - end) % 8), _F64.pack(error_px)))
 
 
 def decode_progress(data: bytes) -> tuple[int, int, int, str, float]:

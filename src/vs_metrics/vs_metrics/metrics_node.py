@@ -107,6 +107,14 @@ class Record:
     missed: int = 0
     unmatched: int = 0
 
+    def __post_init__(self) -> None:
+        # what the join reads at every message, read from the message once
+        i = self.info
+        self.episode, self.lockstep, self.on_arm = i.episode, i.lockstep, i.platform == "arm"
+        self.stamp0 = stamp_ns(i.header.stamp)
+        self.extra = _with_measurement(i)
+        """The streams that come with every measurement beyond features, features_true and camera_pose."""
+
 
 class MetricsNode(Node):
     """Parameters: parameters.yaml. Service abort_episode ends the running episode (node_died,
@@ -258,7 +266,7 @@ class MetricsNode(Node):
             self._undecodable("features", exc)
             return
         rec, table = self._record, self._stamped["features"]
-        if msg.stamp in table or (rec is not None and (msg.stamp in rec.paired or msg.stamp < stamp_ns(rec.info.header.stamp))):
+        if msg.stamp in table or (rec is not None and (msg.stamp in rec.paired or msg.stamp < rec.stamp0)):
             return  # a copy, or of an earlier episode
         if rec is not None and not rec.done and rec.metrics is not None and rec.metrics.iteration >= 0 \
                 and msg.stamp < rec.stamp:
@@ -293,7 +301,7 @@ class MetricsNode(Node):
     def _advance(self) -> None:
         """Observe every measurement whose messages are all here (or given up on), in order, until the halt."""
         rec = self._record
-        if rec is None or rec.done or not self.ready or (rec.info.platform == "arm" and self._arm is None):
+        if rec is None or rec.done or not self.ready or (rec.on_arm and self._arm is None):
             return
         if rec.metrics is None:
             self._begin(rec)
@@ -309,7 +317,7 @@ class MetricsNode(Node):
                 if status is None or (twist is None and not stale):
                     # At a fixed rate a controller may miss a measurement (best-effort input): once the
                     # next one is here, go on without this one's answer. In lockstep it always comes.
-                    if rec.info.lockstep or self._measurement(rec, rec.metrics.iteration + 1) is None:
+                    if rec.lockstep or self._measurement(rec, rec.metrics.iteration + 1) is None:
                         self._wait(rec)
                         return
                 halt = Halt.RUNNING
@@ -319,7 +327,7 @@ class MetricsNode(Node):
                         self.get_logger().warning(f"episode {rec.info.episode}: the controller answered measurement "
                                                   f"{rec.metrics.iteration} with STALE_INPUT (a zero twist): "
                                                   f"{status[0].message}", throttle_duration_sec=1.0)
-                if halt == Halt.RUNNING and twist is not None and rec.info.platform == "arm":
+                if halt == Halt.RUNNING and twist is not None and rec.on_arm:
                     halt = rec.metrics.arm_step(wire.decode_twist_stamped(twist[1])[2], 1.0 / rec.info.rate_hz)
                 self._commit(rec, "twist", "status")
                 rec.awaiting_control, rec.waiting_since = False, None
@@ -355,17 +363,17 @@ class MetricsNode(Node):
             T = [row + [p] for row, p in zip(matrix_from_quaternion(*quaternion).tolist(), position)]
             T.append([0.0, 0.0, 0.0, 1.0])
             q = None
-            if rec.info.platform == "arm":
+            if rec.on_arm:
                 q = wire.decode_joint_state(self._stamped["joints"][stamp][1])[2]
             halt = rec.metrics.observe(f_measured, f_true, true[0].depth, T, q)
             rec.stamp, rec.waiting_since = stamp, None
-            del self._points["features_true"][(rec.info.episode, k)]
+            del self._points["features_true"][(rec.episode, k)]
             del self._stamped["pose"][stamp]
             rec.measurement = ([] if meas is None else [("features", meas[1])]) + [("features_true", true[1]),
                                                                                    ("pose", pose[1])]
             if clock is not None:
                 rec.measurement.insert(0, ("clock", clock))
-            rec.measurement += [(kind, self._stamped[kind].pop(stamp)[1]) for kind in _with_measurement(rec.info)]
+            rec.measurement += [(kind, self._stamped[kind].pop(stamp)[1]) for kind in rec.extra]
             rec.measurement.append(("progress", self._publish_progress(rec, halt)))
             if halt != Halt.RUNNING:
                 self._commit(rec)
@@ -385,19 +393,19 @@ class MetricsNode(Node):
         or None when given up on), or None while any of them may still come. Measured features are given up on at a
         fixed rate (or once the simulator stopped) when features of a later stamp came, or after
         match_timeout_s of waiting; in lockstep the simulator waits for them, and so does this node."""
-        true = self._points["features_true"].get((rec.info.episode, k))
+        true = self._points["features_true"].get((rec.episode, k))
         if true is None:
             return None
         stamp = true[0].stamp
         pose = self._stamped["pose"].get(stamp)
         if pose is None:
             return None
-        if any(stamp not in self._stamped[kind] for kind in _with_measurement(rec.info)):
+        if rec.extra and any(stamp not in self._stamped[kind] for kind in rec.extra):
             return None
-        clock = wire.encode_clock(stamp) if rec.info.lockstep else None
+        clock = wire.encode_clock(stamp) if rec.lockstep else None
         meas = self._stamped["features"].get(stamp)
         if meas is None:
-            if rec.info.lockstep and rec.stop_after is None:
+            if rec.lockstep and rec.stop_after is None:
                 return None
             if not (any(s > stamp for s in self._stamped["features"]) or self._impatient(rec)):
                 return None
@@ -445,7 +453,7 @@ class MetricsNode(Node):
             self._record_io(rec, rec.bag.flush)
 
     def _publish_progress(self, rec: Record, halt: Halt) -> bytes:
-        data = wire.encode_progress(rec.stamp, rec.info.episode, max(rec.metrics.iteration, 0),
+        data = wire.encode_progress(rec.stamp, rec.episode, max(rec.metrics.iteration, 0),
                                     "running" if halt == Halt.RUNNING else halt.label, rec.metrics.error_px)
         self._progress_pub.publish(data)
         return data
