@@ -5,9 +5,8 @@ Python floats, bit for bit what vs_core.engine.run's batched ``observe`` gives t
 call per quantity costs microseconds at a batch of one), and ``law_failure_halt``; so the metrics
 node, a bag replay and the batch engine apply the same criteria. Inputs: features (N, 2) [px] in core
 coordinates, depths (N,) [m], camera pose T_wc (4, 4) in the goal frame, as arrays or nested lists
-(the node's, cheaper). A measurement whose measured
-features never came is observed with them NaN: judged on the true state alone (divergence,
-max_iterations), never a success or part of a steady window.
+(the node's, cheaper). A measurement whose measured features never came is observed with them NaN:
+judged on the true state alone (divergence, max_iterations), never a success or part of a steady window.
 """
 
 from __future__ import annotations
