@@ -70,6 +70,7 @@ ABORT_REASONS = {h.label: h for h in (Halt.NODE_DIED, Halt.NO_FEATURES)}
 SIMULATOR_HALTS = {h.label: h for h in (Halt.STOPPED, Halt.JOINT_LIMIT, Halt.SINGULARITY)}
 """The halt reasons of the simulator's episode_stopped notices (the arm's only at a fixed rate)."""
 """The halt reasons abort_episode takes (vs_interfaces/AbortEpisode)."""
+NAN = float("nan")
 MAX_BUFFERED = 4096
 """Messages kept per stream while waiting for the rest of their measurement (or for their episode)."""
 PATIENCE_CHECK_S = 0.05
@@ -106,6 +107,14 @@ class Record:
     missed: int = 0
     unmatched: int = 0
 
+    def __post_init__(self) -> None:
+        # what the join reads at every message, read from the message once
+        i = self.info
+        self.episode, self.lockstep, self.on_arm = i.episode, i.lockstep, i.platform == "arm"
+        self.stamp0 = stamp_ns(i.header.stamp)
+        self.extra = _with_measurement(i)
+        """The streams that come with every measurement beyond features, features_true and camera_pose."""
+
 
 class MetricsNode(Node):
     """Parameters: parameters.yaml. Service abort_episode ends the running episode (node_died,
@@ -132,7 +141,7 @@ class MetricsNode(Node):
         self._latched: dict[str, bytes] = {}
         self._stops: dict[int, tuple[int, Halt]] = {}
         """episode -> its last measurement and the reason, of episode_stopped notices that came before their EpisodeInfo."""
-        # features_true: (episode, iteration) -> (wire.Features, bytes); the rest: stamp -> (decoded, bytes)
+        # features_true: (episode, iteration) -> (wire.FeatureFloats, bytes); the rest: stamp -> (decoded, bytes)
         self._points: dict[str, dict] = {"features_true": {}}
         self._stamped: dict[str, dict] = {"features": {}, "pose": {}, "twist": {}, "status": {}, "markers": {},
                                           "joints": {}}
@@ -237,7 +246,7 @@ class MetricsNode(Node):
 
     def _on_points(self, kind: str, data: bytes) -> None:
         try:
-            msg = wire.decode_features(data)
+            msg = wire.decode_feature_floats(data)
         except cdr.DecodeError as exc:
             self._undecodable(kind, exc)
             return
@@ -252,12 +261,12 @@ class MetricsNode(Node):
         """Measured features, kept by stamp until the measurement of that stamp is judged. A copy of one
         already paired (a resend) is dropped; one older than the last measurement judged matches none."""
         try:
-            msg = wire.decode_features(data)
+            msg = wire.decode_feature_floats(data)
         except cdr.DecodeError as exc:
             self._undecodable("features", exc)
             return
         rec, table = self._record, self._stamped["features"]
-        if msg.stamp in table or (rec is not None and (msg.stamp in rec.paired or msg.stamp < stamp_ns(rec.info.header.stamp))):
+        if msg.stamp in table or (rec is not None and (msg.stamp in rec.paired or msg.stamp < rec.stamp0)):
             return  # a copy, or of an earlier episode
         if rec is not None and not rec.done and rec.metrics is not None and rec.metrics.iteration >= 0 \
                 and msg.stamp < rec.stamp:
@@ -292,7 +301,7 @@ class MetricsNode(Node):
     def _advance(self) -> None:
         """Observe every measurement whose messages are all here (or given up on), in order, until the halt."""
         rec = self._record
-        if rec is None or rec.done or not self.ready or (rec.info.platform == "arm" and self._arm is None):
+        if rec is None or rec.done or not self.ready or (rec.on_arm and self._arm is None):
             return
         if rec.metrics is None:
             self._begin(rec)
@@ -308,7 +317,7 @@ class MetricsNode(Node):
                 if status is None or (twist is None and not stale):
                     # At a fixed rate a controller may miss a measurement (best-effort input): once the
                     # next one is here, go on without this one's answer. In lockstep it always comes.
-                    if rec.info.lockstep or self._measurement(rec, rec.metrics.iteration + 1) is None:
+                    if rec.lockstep or self._measurement(rec, rec.metrics.iteration + 1) is None:
                         self._wait(rec)
                         return
                 halt = Halt.RUNNING
@@ -318,7 +327,7 @@ class MetricsNode(Node):
                         self.get_logger().warning(f"episode {rec.info.episode}: the controller answered measurement "
                                                   f"{rec.metrics.iteration} with STALE_INPUT (a zero twist): "
                                                   f"{status[0].message}", throttle_duration_sec=1.0)
-                if halt == Halt.RUNNING and twist is not None and rec.info.platform == "arm":
+                if halt == Halt.RUNNING and twist is not None and rec.on_arm:
                     halt = rec.metrics.arm_step(wire.decode_twist_stamped(twist[1])[2], 1.0 / rec.info.rate_hz)
                 self._commit(rec, "twist", "status")
                 rec.awaiting_control, rec.waiting_since = False, None
@@ -339,33 +348,32 @@ class MetricsNode(Node):
                                                  f"{k - 1} and {k} match no measurement (first at {older[0]} ns)")
                 for s_ in older:
                     del self._stamped["features"][s_]
-            f_true = self._camera.to_core(true[0].u, true[0].v)
+            f_true = self._core_points(true[0])
             if meas is None:
                 rec.missed += 1
                 self.get_logger().warning(f"episode {rec.info.episode}: no measured features stamped {stamp} ns came "
                                           f"for measurement {k}: judged on its true state alone",
                                           throttle_duration_sec=1.0)
-                f_measured = np.full_like(f_true, np.nan)
+                f_measured = [(NAN, NAN)] * len(f_true)
             else:
-                f_measured = self._camera.to_core(meas[0].u, meas[0].v)
+                f_measured = self._core_points(meas[0])
                 rec.paired.add(stamp)
                 del self._stamped["features"][stamp]
             _, _, position, quaternion = wire.decode_pose(pose[1])
-            T = np.eye(4)
-            T[:3, :3] = matrix_from_quaternion(*quaternion)
-            T[:3, 3] = position
+            T = [row + [p] for row, p in zip(matrix_from_quaternion(*quaternion).tolist(), position)]
+            T.append([0.0, 0.0, 0.0, 1.0])
             q = None
-            if rec.info.platform == "arm":
+            if rec.on_arm:
                 q = wire.decode_joint_state(self._stamped["joints"][stamp][1])[2]
             halt = rec.metrics.observe(f_measured, f_true, true[0].depth, T, q)
             rec.stamp, rec.waiting_since = stamp, None
-            del self._points["features_true"][(rec.info.episode, k)]
+            del self._points["features_true"][(rec.episode, k)]
             del self._stamped["pose"][stamp]
             rec.measurement = ([] if meas is None else [("features", meas[1])]) + [("features_true", true[1]),
                                                                                    ("pose", pose[1])]
             if clock is not None:
                 rec.measurement.insert(0, ("clock", clock))
-            rec.measurement += [(kind, self._stamped[kind].pop(stamp)[1]) for kind in _with_measurement(rec.info)]
+            rec.measurement += [(kind, self._stamped[kind].pop(stamp)[1]) for kind in rec.extra]
             rec.measurement.append(("progress", self._publish_progress(rec, halt)))
             if halt != Halt.RUNNING:
                 self._commit(rec)
@@ -373,24 +381,31 @@ class MetricsNode(Node):
                 return
             rec.awaiting_control = True
 
+    def _core_points(self, msg: wire.FeatureFloats) -> list:
+        """Core features [(u, v), ...] [px] of a FeaturePoints (``Intrinsics.to_core``'s values, as floats:
+        EpisodeMetrics runs on floats)."""
+        if self._camera.is_core and len(msg.u) == len(msg.v):
+            return list(zip(msg.u, msg.v))
+        return self._camera.to_core(msg.u, msg.v).tolist()
+
     def _measurement(self, rec: Record, k: int):
         """Measurement k's (features_true, camera_pose, /clock bytes in lockstep or None, measured features
         or None when given up on), or None while any of them may still come. Measured features are given up on at a
         fixed rate (or once the simulator stopped) when features of a later stamp came, or after
         match_timeout_s of waiting; in lockstep the simulator waits for them, and so does this node."""
-        true = self._points["features_true"].get((rec.info.episode, k))
+        true = self._points["features_true"].get((rec.episode, k))
         if true is None:
             return None
         stamp = true[0].stamp
         pose = self._stamped["pose"].get(stamp)
         if pose is None:
             return None
-        if any(stamp not in self._stamped[kind] for kind in _with_measurement(rec.info)):
+        if rec.extra and any(stamp not in self._stamped[kind] for kind in rec.extra):
             return None
-        clock = wire.encode_clock(stamp) if rec.info.lockstep else None
+        clock = wire.encode_clock(stamp) if rec.lockstep else None
         meas = self._stamped["features"].get(stamp)
         if meas is None:
-            if rec.info.lockstep and rec.stop_after is None:
+            if rec.lockstep and rec.stop_after is None:
                 return None
             if not (any(s > stamp for s in self._stamped["features"]) or self._impatient(rec)):
                 return None
@@ -438,7 +453,7 @@ class MetricsNode(Node):
             self._record_io(rec, rec.bag.flush)
 
     def _publish_progress(self, rec: Record, halt: Halt) -> bytes:
-        data = wire.encode_progress(rec.stamp, rec.info.episode, max(rec.metrics.iteration, 0),
+        data = wire.encode_progress(rec.stamp, rec.episode, max(rec.metrics.iteration, 0),
                                     "running" if halt == Halt.RUNNING else halt.label, rec.metrics.error_px)
         self._progress_pub.publish(data)
         return data
@@ -488,7 +503,7 @@ class MetricsNode(Node):
                                       f"{rec.missed} measurement(s) without measured features, {rec.unmatched} "
                                       f"measured feature message(s) of no measurement, {rec.metrics.stale_answers} "
                                       "STALE_INPUT answer(s) of the controller")
-        result.header.stamp = to_stamp(rec.stamp if rec.metrics.tracker is not None else stamp_ns(i.header.stamp))
+        result.header.stamp = to_stamp(rec.stamp if rec.metrics.state is not None else stamp_ns(i.header.stamp))
         rec.done = True
         self._finished.add(i.episode)
         self._write(rec, "result", stamp_ns(result.header.stamp), serialize_message(result))
