@@ -8,6 +8,7 @@ most changes of a claim's logic fail one of these tests: a threshold or band edg
 over and the minimum numbers of values it needs).
 """
 
+import functools
 import math
 
 import numpy as np
@@ -503,20 +504,27 @@ def _():
 
 # --- the tests -----------------------------------------------------------------------------------
 
-VARIANTS = [(cid, k) for cid in sorted(CASES) for k in range(len(CASES[cid]()[1]))]
+@functools.cache
+def built(claim_id):
+    """``CASES[claim_id]()``, built once for all of the claim's tests, each of which reads one of its tables
+    (neither the tests nor the verdict code change a table in place)."""
+    return CASES[claim_id]()
+
+
+VARIANTS = [(cid, k) for cid in sorted(CASES) for k in range(len(built(cid)[1]))]
 
 
 def test_every_claim_of_section_7_has_a_known_answer_case():
     assert len(CLAIMS) == 29
     assert sorted(CASES) == sorted(c.id for c in CLAIMS)
     for cid in CASES:  # every check of a claim is broken by one of its variants
-        _, variants = CASES[cid]()
+        _, variants = built(cid)
         assert all(not all(column) for column in zip(*(holds for _, holds in variants))), cid
 
 
 @pytest.mark.parametrize("claim_id", sorted(CASES))
 def test_claim_reproduces_on_its_known_answer_table(claim_id):
-    good, _ = CASES[claim_id]()
+    good, _ = built(claim_id)
     f = judge(claim_id, good)
     assert [c.holds for c in f.checks] == [True] * len(f.checks), f.measured
     assert f.verdict == "reproduced" and not f.incomplete
@@ -524,7 +532,7 @@ def test_claim_reproduces_on_its_known_answer_table(claim_id):
 
 @pytest.mark.parametrize("claim_id,variant", VARIANTS)
 def test_claim_does_not_reproduce_when_a_threshold_is_crossed(claim_id, variant):
-    table_, holds = CASES[claim_id]()[1][variant]
+    table_, holds = built(claim_id)[1][variant]
     f = judge(claim_id, table_)
     assert [c.holds for c in f.checks] == holds, f.measured
     assert f.verdict == ("partly" if any(holds) else "not reproduced")

@@ -4,6 +4,7 @@ against the simulator's exact projections over many poses, with and without imag
 cases that must give no features."""
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -252,10 +253,33 @@ def accuracy_poses(n, seed=11):
 POSES = accuracy_poses(150)
 
 
-def _corner_errors(renderer, detector, poses):
+@functools.cache
+def clean_image(k):
+    """RENDERER's image of POSES[k], rendered once for the tests that read it (noise-free, so the same for any
+    seed and iteration); read-only, so that no test changes what another reads."""
+    image = RENDERER.render(POSES[k], seed=5, iteration=k)
+    image.flags.writeable = False
+    return image
+
+
+@functools.cache
+def clean_detection(k):
+    """DETECTOR's detection in ``clean_image(k)``, computed once for the tests that read it."""
+    det = DETECTOR.detect(clean_image(k))
+    if det.corners is not None:
+        det.corners.flags.writeable = False
+    return det
+
+
+def _corner_errors(renderer, detector, n_poses):
+    """Corner errors [px] of ``detector`` on ``renderer``'s images of POSES[:n_poses] and the statuses; RENDERER's
+    images (and DETECTOR's detections in them) are shared by the tests."""
     errors, statuses = [], []
-    for k, T in enumerate(poses):
-        det = detector.detect(renderer.render(T, seed=5, iteration=k))
+    for k, T in enumerate(POSES[:n_poses]):
+        if renderer is RENDERER:
+            det = clean_detection(k) if detector is DETECTOR else detector.detect(clean_image(k))
+        else:
+            det = detector.detect(renderer.render(T, seed=5, iteration=k))
         statuses.append(det.status)
         if det.ok:
             errors.append(np.linalg.norm(det.corners - renderer.corners(T)[0], axis=-1))
@@ -268,8 +292,8 @@ def _corner_errors(renderer, detector, poses):
 ], ids=["clean", "noise4-blur0.8"])
 def test_detected_corners_match_the_exact_projections_over_many_poses(appearance, n_poses, median_max, worst_max,
                                                                       record_property):
-    renderer = MarkerRenderer(appearance=appearance)
-    errors, statuses = _corner_errors(renderer, DETECTOR, POSES[:n_poses])
+    renderer = RENDERER if appearance == RENDERER.appearance else MarkerRenderer(appearance=appearance)
+    errors, statuses = _corner_errors(renderer, DETECTOR, n_poses)
     assert statuses == [DetectionStatus.OK] * n_poses
     median, worst = float(np.median(errors)), float(np.max(errors))
     record_property("median_corner_error_px", median)
@@ -325,9 +349,8 @@ def test_edge_fit_removes_the_bias_of_cornersubpix_alone(record_property):
     """cornerSubPix alone pulls the outer corners into the marker by tenths of a pixel; the edge fit
     does not (the reason it is the default)."""
     subpix = MarkerDetector(config=DetectorConfig(refinement="subpix"))
-    poses = POSES[:60]
-    e_subpix, _ = _corner_errors(RENDERER, subpix, poses)
-    e_edges, _ = _corner_errors(RENDERER, DETECTOR, poses)
+    e_subpix, _ = _corner_errors(RENDERER, subpix, 60)
+    e_edges, _ = _corner_errors(RENDERER, DETECTOR, 60)
     record_property("subpix_median_px", float(np.median(e_subpix)))
     print(f"\ncornerSubPix only: median {np.median(e_subpix):.3f} px, worst {e_subpix.max():.3f} px; "
           f"with the edge fit: median {np.median(e_edges):.4f} px, worst {e_edges.max():.4f} px")
@@ -358,7 +381,7 @@ def test_features_are_relative_to_the_principal_point():
 def test_corner_depths_from_the_marker_pose():
     worst = 0.0
     for k, T in enumerate(POSES[:80]):
-        det = DETECTOR.detect(RENDERER.render(T))
+        det = clean_detection(k)
         z = corner_depths(det.corners, RENDERER.sensor.K, SCENE.target_size_m)
         z_true = camera_points(T, SCENE.target_points)[:, 2]
         worst = max(worst, float(np.max(np.abs(z / z_true - 1.0))))

@@ -2,6 +2,7 @@
 network rule, README/CI contract."""
 import ast
 import configparser
+import functools
 import importlib.metadata
 import importlib.util
 import json
@@ -47,8 +48,10 @@ def _all_dependency_names(package):
     return {dep.name for group in groups for dep in getattr(package, group)}
 
 
+@functools.cache
 def _imported_modules(path):
-    """Top-level module names imported by a source file, including importlib/__import__ literals."""
+    """Top-level module names imported by a source file, including importlib/__import__ literals (parsed once
+    per session: several tests read the same files)."""
     tree = ast.parse(path.read_text(), filename=str(path))
     names = set()
     for node in ast.walk(tree):
@@ -61,12 +64,13 @@ def _imported_modules(path):
             name = func.attr if isinstance(func, ast.Attribute) else getattr(func, 'id', '')
             if name in ('import_module', '__import__') and isinstance(node.args[0].value, str):
                 names.add(node.args[0].value.split('.')[0])
-    return names
+    return frozenset(names)
 
 
+@functools.cache
 def _ros_module_names():
     from ament_index_python.packages import get_packages_with_prefixes
-    return set(get_packages_with_prefixes()) - {'vs_core'}
+    return frozenset(get_packages_with_prefixes()) - {'vs_core'}
 
 
 def _is_ros_module(name, ament_packages):
