@@ -150,12 +150,21 @@ def episode_batch(n_trials=4):
     return starts, seeds, noise
 
 
-@pytest.mark.parametrize("depth", ["true", "goal", "initial"])
+DEPTHS = ("true", "goal", "initial")
+
+
+@pytest.mark.parametrize("depth", DEPTHS)
 def test_batch_of_many_equals_batch_of_one_bit_for_bit(depth):
     starts, seeds, noise = episode_batch()
     criteria = HaltCriteria(max_iterations=120)  # a batch of one runs on Python floats: the noisy 300 are slow
     many = engine.run(IBVS, starts, seeds, noise, depth, SCENE, criteria)
-    for i in range(1, len(seeds), 4):  # every task and noise level, one trial each
+    # Alone: one episode of every task, two of them noisy (task j at noise level (j + d) % 2 in the d-th depth mode,
+    # so each task runs alone noise-free and noisy over the depth modes; rows: task, noise level, trial), and one
+    # episode of every halt reason of the batch.
+    d = DEPTHS.index(depth)
+    alone = [8 * j + 4 * ((j + d) % 2) + 1 for j in range(4)]
+    alone += [int(np.flatnonzero(many.halt == h)[0]) for h in np.unique(many.halt) if h not in many.halt[alone]]
+    for i in alone:
         one = engine.run(IBVS, starts[i:i + 1], seeds[i:i + 1], noise[i:i + 1], depth, SCENE, criteria)
         for name in (*engine.METRICS, "halt"):
             assert np.array_equal(getattr(one, name)[0], getattr(many, name)[i]), (i, name)

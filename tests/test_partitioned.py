@@ -190,14 +190,23 @@ def noisy_batch(method):
     return starts, seeds, np.array([n for *_, n, _ in specs])
 
 
+INTERACTIONS = ("current", "goal")
+
+
 @pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("interaction", ["current", "goal"])
+@pytest.mark.parametrize("interaction", INTERACTIONS)
 def test_batch_equals_single_episode_bit_for_bit_with_noise(method, interaction):
     starts, seeds, noise = noisy_batch(method)
     lw = law(method, interaction)
     criteria = HaltCriteria(max_iterations=BIT_FOR_BIT_ITERATIONS)
     many = engine.run(lw, starts, seeds, noise, "initial", SCENE, criteria)
-    for i in range(0, len(seeds), 5):
+    # Alone: one episode of every task, two of them noisy (task j at noise level (j + c) % 2 with the c-th matrix, so
+    # each task runs alone noise-free and noisy with each law; rows: task, noise level, trial), and one episode of
+    # every halt reason of the batch.
+    c = INTERACTIONS.index(interaction)
+    alone = [6 * j + 3 * ((j + c) % 2) + j % 3 for j in range(4)]
+    alone += [int(np.flatnonzero(many.halt == h)[0]) for h in np.unique(many.halt) if h not in many.halt[alone]]
+    for i in alone:
         one = engine.run(lw, starts[i:i + 1], seeds[i:i + 1], noise[i:i + 1], "initial", SCENE, criteria)
         for name in (*engine.METRICS, "halt"):
             assert np.array_equal(getattr(one, name)[0], getattr(many, name)[i]), (i, name)
