@@ -17,6 +17,10 @@ GOAL = engine.scene_goal(SCENE)
 METHODS = ("ibvs", "2.5d", "kd", "pcsh")
 
 
+FIRST_STEPS = HaltCriteria(max_iterations=8)
+"""For a test that reads only the first steps of an episode: they are the same whenever it halts after them."""
+
+
 def law(method, interaction="current", scene=SCENE):
     return control.make_law(method, engine.scene_goal(scene), gains.load_gains(method), interaction)
 
@@ -36,7 +40,7 @@ def test_every_method_is_registered_and_calibrated():
 def test_each_law_reduces_its_error_in_every_single_dof(method):
     """The sign of each law: from the calibration displacements, the first steps lower the error."""
     starts = np.array([gains.displacement(dof) for dof in gains.DOFS])
-    tr = engine.run(law(method), starts, 0, 0.0, "true", SCENE, record=True).trajectory
+    tr = engine.run(law(method), starts, 0, 0.0, "true", SCENE, FIRST_STEPS, record=True).trajectory
     err = np.linalg.norm(tr.features_true - GOAL.features, axis=-1).mean(-1)
     assert np.all(err[1] < err[0]) and np.all(err[3] < err[1])
 
@@ -48,8 +52,8 @@ def test_pcsh_per_dof_gains_break_the_tx_wy_cancellation_on_a_mixed_displacement
     recovers. With equal gains on (Tx, Ty, wx, wy) it decreases from the first step."""
     start = make_pose(axis_rotation("z", np.radians(4)), [0.02, 0.02, -0.1])[None]
 
-    def errors(g):
-        tr = engine.run(control.PCSH(GOAL, g), start, 0, 0.0, "true", SCENE, record=True).trajectory
+    def errors(g):  # the first 6 measurements: the episode stops after them
+        tr = engine.run(control.PCSH(GOAL, g), start, 0, 0.0, "true", SCENE, FIRST_STEPS, record=True).trajectory
         return np.linalg.norm(tr.features_true[:6, 0] - GOAL.features, axis=-1).mean(-1)
 
     calibrated = gains.load_gains("pcsh")
@@ -114,7 +118,7 @@ def test_pcsh_current_jacobian_drifts_sideways_on_t1_from_round_off():
     lateral = []
     for eps in (1e-14, 1e-12, 1e-10):
         start = tasks.start_pose("t1", np.array([90.0])) @ make_pose(axis_rotation("x", eps), np.zeros(3))
-        tr = engine.run(law("pcsh"), start, 0, 0.0, "true", SCENE, record=True).trajectory
+        tr = engine.run(law("pcsh"), start, 0, 0.0, "true", SCENE, FIRST_STEPS, record=True).trajectory
         lateral.append(np.linalg.norm(tr.poses[4, 0, :2, 3]))
     lateral = np.array(lateral)
     assert np.all(lateral / [1e-14, 1e-12, 1e-10] > 1e6)
@@ -172,7 +176,8 @@ def test_pcsh_segment_is_the_lowest_indexed_diagonal():
 
 def test_pcsh_turns_the_right_way_beyond_180_deg():
     """t1 at 210 deg is -150 deg: the shorter way round is the other direction."""
-    wz = [run("pcsh", "t1", [v], interaction="goal", record=True).trajectory.twists[0, 0, 5] for v in (150.0, 210.0)]
+    wz = [run("pcsh", "t1", [v], interaction="goal", criteria=FIRST_STEPS, record=True).trajectory.twists[0, 0, 5]
+          for v in (150.0, 210.0)]
     assert wz[0] < 0 < wz[1]  # turned +150 deg: turn back negatively; turned -150 deg: positively
     np.testing.assert_allclose(wz[0], -wz[1], rtol=1e-12)
 
