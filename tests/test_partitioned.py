@@ -69,11 +69,12 @@ CONVERGENCE = [("t1", 30), ("t2", -0.5), ("t2", 0.5), ("t3", 10), ("t4", 40)]
 @pytest.mark.parametrize("method", METHODS)
 def test_convergence_below_1px_noise_free_true_depth(method):
     cases = CONVERGENCE + ([("t1", 90)] if method != "pcsh" else [])
-    for task, value in cases:
-        r = run(method, task, [value])
+    starts = np.concatenate([tasks.start_pose(task, np.array([value]), SCENE) for task, value in cases])
+    r = engine.run(law(method), starts, 0, 0.0, "true", SCENE)  # one batch: a row is its episode alone (below)
+    for i, (task, value) in enumerate(cases):
         if (method, task, value) == ("kd", "t4", 40):
             continue  # documented below
-        assert r.halt[0] == Halt.SUCCESS and r.final_error_true_px[0] < 1.0, (task, value, r.row(0))
+        assert r.halt[i] == Halt.SUCCESS and r.final_error_true_px[i] < 1.0, (task, value, r.row(i))
 
 
 def test_kd_on_t4_at_40_deg_is_halted_by_the_steady_criterion_while_still_moving():
