@@ -33,7 +33,8 @@ def test_committed_configs_cover_the_papers_axes():
         assert {a.trials for a in by_rule.values()} == {cfg.ablations[0].trials}
     assert paper.noise_px == (0.0, 0.2, 0.4, 0.6, 0.8) and paper.trials == 100
     assert [len(v) for v in paper.tasks.values()] == [19, 20, 15, 15]
-    assert quick.trials == 10 and len(quick.episodes()) < len(paper.episodes()) / 20
+    # The paper's grid counted from its axes (n_episodes is len(episodes()): tests/test_cli_numbers.py), not listed.
+    assert quick.trials == 10 and len(quick.episodes()) < paper.n_episodes / 20
 
 
 def test_ablation_derives_a_config_and_round_trips():
