@@ -8,6 +8,8 @@ vs_graph.convert.Intrinsics.
 """
 from __future__ import annotations
 
+import copy
+import functools
 import math
 from importlib import resources
 
@@ -34,11 +36,17 @@ T0_NS = 5_000_000_000
 UNLIMITED = {"max_linear_speed": math.inf, "max_angular_speed": math.inf}
 
 
+@functools.cache
+def _file_defaults() -> dict:
+    """The defaults of vs_controllers/parameters.yaml, read once (PyYAML's parser took most of this file's time)."""
+    raw = yaml.safe_load(resources.files("vs_controllers").joinpath("parameters.yaml").read_text())
+    return {name: entry["default"] for name, entry in raw.items()}
+
+
 def parameters(real_robot=False, **overrides) -> dict:
     """The defaults of vs_controllers/parameters.yaml (read as a node would get them), then the simulator's
     settings (SIMULATOR_PARAMETERS) unless ``real_robot``, then ``overrides``."""
-    raw = yaml.safe_load(resources.files("vs_controllers").joinpath("parameters.yaml").read_text())
-    values = {name: entry["default"] for name, entry in raw.items()}
+    values = copy.deepcopy(_file_defaults())
     if not real_robot:
         values.update(SIMULATOR_PARAMETERS)
     values.update(control_rate_hz=RATE_HZ, **overrides)
