@@ -1,6 +1,8 @@
 """The partitioned laws (2.5D, KD, PC&SH) beside IBVS: convergence, the properties the paper
 reports, batching, failure reasons, and what PC&SH's current-Jacobian law does on t1."""
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -21,8 +23,14 @@ FIRST_STEPS = HaltCriteria(max_iterations=8)
 """For a test that reads only the first steps of an episode: they are the same whenever it halts after them."""
 
 
+@functools.cache
+def committed_gains(method):
+    """gains.load_gains(method), read once (the file is parsed by PyYAML's Python parser)."""
+    return gains.load_gains(method)
+
+
 def law(method, interaction="current", scene=SCENE):
-    return control.make_law(method, engine.scene_goal(scene), gains.load_gains(method), interaction)
+    return control.make_law(method, engine.scene_goal(scene), committed_gains(method).copy(), interaction)
 
 
 def run(method, task, values, noise=0.0, depth="true", interaction="current", scene=SCENE, **kw):
