@@ -1,6 +1,8 @@
 """The partitioned laws (2.5D, KD, PC&SH) beside IBVS: convergence, the properties the paper
 reports, batching, failure reasons, and what PC&SH's current-Jacobian law does on t1."""
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -17,8 +19,18 @@ GOAL = engine.scene_goal(SCENE)
 METHODS = ("ibvs", "2.5d", "kd", "pcsh")
 
 
+FIRST_STEPS = HaltCriteria(max_iterations=8)
+"""For a test that reads only the first steps of an episode: they are the same whenever it halts after them."""
+
+
+@functools.cache
+def committed_gains(method):
+    """gains.load_gains(method), read once (the file is parsed by PyYAML's Python parser)."""
+    return gains.load_gains(method)
+
+
 def law(method, interaction="current", scene=SCENE):
-    return control.make_law(method, engine.scene_goal(scene), gains.load_gains(method), interaction)
+    return control.make_law(method, engine.scene_goal(scene), committed_gains(method).copy(), interaction)
 
 
 def run(method, task, values, noise=0.0, depth="true", interaction="current", scene=SCENE, **kw):
@@ -36,7 +48,7 @@ def test_every_method_is_registered_and_calibrated():
 def test_each_law_reduces_its_error_in_every_single_dof(method):
     """The sign of each law: from the calibration displacements, the first steps lower the error."""
     starts = np.array([gains.displacement(dof) for dof in gains.DOFS])
-    tr = engine.run(law(method), starts, 0, 0.0, "true", SCENE, record=True).trajectory
+    tr = engine.run(law(method), starts, 0, 0.0, "true", SCENE, FIRST_STEPS, record=True).trajectory
     err = np.linalg.norm(tr.features_true - GOAL.features, axis=-1).mean(-1)
     assert np.all(err[1] < err[0]) and np.all(err[3] < err[1])
 
@@ -48,8 +60,8 @@ def test_pcsh_per_dof_gains_break_the_tx_wy_cancellation_on_a_mixed_displacement
     recovers. With equal gains on (Tx, Ty, wx, wy) it decreases from the first step."""
     start = make_pose(axis_rotation("z", np.radians(4)), [0.02, 0.02, -0.1])[None]
 
-    def errors(g):
-        tr = engine.run(control.PCSH(GOAL, g), start, 0, 0.0, "true", SCENE, record=True).trajectory
+    def errors(g):  # the first 6 measurements: the episode stops after them
+        tr = engine.run(control.PCSH(GOAL, g), start, 0, 0.0, "true", SCENE, FIRST_STEPS, record=True).trajectory
         return np.linalg.norm(tr.features_true[:6, 0] - GOAL.features, axis=-1).mean(-1)
 
     calibrated = gains.load_gains("pcsh")
@@ -65,11 +77,12 @@ CONVERGENCE = [("t1", 30), ("t2", -0.5), ("t2", 0.5), ("t3", 10), ("t4", 40)]
 @pytest.mark.parametrize("method", METHODS)
 def test_convergence_below_1px_noise_free_true_depth(method):
     cases = CONVERGENCE + ([("t1", 90)] if method != "pcsh" else [])
-    for task, value in cases:
-        r = run(method, task, [value])
+    starts = np.concatenate([tasks.start_pose(task, np.array([value]), SCENE) for task, value in cases])
+    r = engine.run(law(method), starts, 0, 0.0, "true", SCENE)  # one batch: a row is its episode alone (below)
+    for i, (task, value) in enumerate(cases):
         if (method, task, value) == ("kd", "t4", 40):
             continue  # documented below
-        assert r.halt[0] == Halt.SUCCESS and r.final_error_true_px[0] < 1.0, (task, value, r.row(0))
+        assert r.halt[i] == Halt.SUCCESS and r.final_error_true_px[i] < 1.0, (task, value, r.row(i))
 
 
 def test_kd_on_t4_at_40_deg_is_halted_by_the_steady_criterion_while_still_moving():
@@ -114,7 +127,7 @@ def test_pcsh_current_jacobian_drifts_sideways_on_t1_from_round_off():
     lateral = []
     for eps in (1e-14, 1e-12, 1e-10):
         start = tasks.start_pose("t1", np.array([90.0])) @ make_pose(axis_rotation("x", eps), np.zeros(3))
-        tr = engine.run(law("pcsh"), start, 0, 0.0, "true", SCENE, record=True).trajectory
+        tr = engine.run(law("pcsh"), start, 0, 0.0, "true", SCENE, FIRST_STEPS, record=True).trajectory
         lateral.append(np.linalg.norm(tr.poses[4, 0, :2, 3]))
     lateral = np.array(lateral)
     assert np.all(lateral / [1e-14, 1e-12, 1e-10] > 1e6)
@@ -172,7 +185,8 @@ def test_pcsh_segment_is_the_lowest_indexed_diagonal():
 
 def test_pcsh_turns_the_right_way_beyond_180_deg():
     """t1 at 210 deg is -150 deg: the shorter way round is the other direction."""
-    wz = [run("pcsh", "t1", [v], interaction="goal", record=True).trajectory.twists[0, 0, 5] for v in (150.0, 210.0)]
+    wz = [run("pcsh", "t1", [v], interaction="goal", criteria=FIRST_STEPS, record=True).trajectory.twists[0, 0, 5]
+          for v in (150.0, 210.0)]
     assert wz[0] < 0 < wz[1]  # turned +150 deg: turn back negatively; turned -150 deg: positively
     np.testing.assert_allclose(wz[0], -wz[1], rtol=1e-12)
 
@@ -190,14 +204,23 @@ def noisy_batch(method):
     return starts, seeds, np.array([n for *_, n, _ in specs])
 
 
+INTERACTIONS = ("current", "goal")
+
+
 @pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("interaction", ["current", "goal"])
+@pytest.mark.parametrize("interaction", INTERACTIONS)
 def test_batch_equals_single_episode_bit_for_bit_with_noise(method, interaction):
     starts, seeds, noise = noisy_batch(method)
     lw = law(method, interaction)
     criteria = HaltCriteria(max_iterations=BIT_FOR_BIT_ITERATIONS)
     many = engine.run(lw, starts, seeds, noise, "initial", SCENE, criteria)
-    for i in range(0, len(seeds), 5):
+    # Alone: one episode of every task, two of them noisy (task j at noise level (j + c) % 2 with the c-th matrix, so
+    # each task runs alone noise-free and noisy with each law; rows: task, noise level, trial), and one episode of
+    # every halt reason of the batch.
+    c = INTERACTIONS.index(interaction)
+    alone = [6 * j + 3 * ((j + c) % 2) + j % 3 for j in range(4)]
+    alone += [int(np.flatnonzero(many.halt == h)[0]) for h in np.unique(many.halt) if h not in many.halt[alone]]
+    for i in alone:
         one = engine.run(lw, starts[i:i + 1], seeds[i:i + 1], noise[i:i + 1], "initial", SCENE, criteria)
         for name in (*engine.METRICS, "halt"):
             assert np.array_equal(getattr(one, name)[0], getattr(many, name)[i]), (i, name)
