@@ -21,6 +21,9 @@ from vs_core.geometry import axis_rotation, make_pose
 from vs_core.halt import Halt, HaltCriteria
 from vs_core.scene import Scene
 
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""libyaml's safe loader where PyYAML has it (a tenth of the pure-Python one's time)."""
+
 DOFS = control.DOFS
 TARGET_ITERATIONS = 30
 TOLERANCE = 1e-4
@@ -135,7 +138,7 @@ def _load_row(method: str, path: Path | str | None) -> tuple[np.ndarray, dict, P
     if path.exists() and path.stat().st_size > MAX_GAINS_FILE_BYTES:
         raise ValueError(f"{path}: {path.stat().st_size} bytes, more than a gains file's {MAX_GAINS_FILE_BYTES}")
     try:
-        table = yaml.safe_load(path.read_text())
+        table = yaml.load(path.read_text(), Loader=_LOADER)
     except yaml.YAMLError as exc:
         where = getattr(exc, "problem_mark", None)
         line = f" at line {where.line + 1}" if where is not None else ""

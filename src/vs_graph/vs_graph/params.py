@@ -26,6 +26,9 @@ from typing import Any
 
 import yaml
 
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""libyaml's safe loader where PyYAML has it (a tenth of the pure-Python one's time)."""
+
 TYPES = {
     "double": "DOUBLE",
     "int": "INTEGER",
@@ -149,7 +152,7 @@ def _ros_type(kind: str):
 
 def load_spec(package: str, resource: str) -> dict[str, ParameterSpec]:
     """The parameter specification ``resource`` (a YAML file inside python package ``package``)."""
-    raw = yaml.safe_load(resources.files(package).joinpath(resource).read_text())
+    raw = yaml.load(resources.files(package).joinpath(resource).read_text(), Loader=_LOADER)
     specs = {}
     for name, entry in raw.items():
         kind = entry["type"]
