@@ -537,3 +537,19 @@ def test_a_metadata_yaml_with_values_of_the_wrong_type_is_refused_naming_it(zoo,
     assert code in (0, 1, 2, 4), err
     if code == 2:
         one_error_line(err, "metrics", str(bag))
+
+
+@pytest.mark.parametrize("name", ["\r", "a\nb.mcap", "\x1b[2J.mcap"])
+def test_a_missing_file_named_with_control_characters_is_refused_in_one_line(zoo, tmp_path, capsys, name):
+    """metadata.yaml listing a file whose name holds a line break broke the refusal over two lines
+    (found by the property above); such a name is shown quoted."""
+    import yaml
+
+    bag = tmp_path / "bag"
+    shutil.copytree(zoo["bag"], bag)
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())
+    meta["rosbag2_bagfile_information"]["relative_file_paths"] = [name]
+    (bag / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    code, _, err = run(capsys, "metrics", bag)
+    assert code == 2
+    assert repr(name) in one_error_line(err, "metrics", str(bag))

@@ -250,7 +250,8 @@ def _directory_bag(path: Path, strict: bool = True) -> Bag | None:
     files = tuple(path / n for n in names)
     missing = [f.name for f in files if not f.exists()]
     if missing:
-        raise BagError(path, f"{METADATA} lists {', '.join(missing)}, which does not exist")
+        shown = (name if name.isprintable() else repr(name) for name in missing)  # one line, whatever the names
+        raise BagError(path, f"{METADATA} lists {', '.join(shown)}, which does not exist")
     for f in files:
         _regular(f)
     return Bag(path, files, info, "" if mode == "none" else mode)
