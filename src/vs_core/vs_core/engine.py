@@ -141,6 +141,8 @@ def measure(scene: Scene, T_wc: np.ndarray, noise: np.ndarray) -> Measurement:
     """What cameras at T_wc (B, 4, 4) (goal frame) measure of ``scene``'s target, with pixel noise
     (B, N, 2) [px] (``measurement_noise``) added to the true features, then, with a finite sensor, put on
     its pixel grid (``Sensor.quantise``, docs/spec.md "Sensor")."""
+    if T_wc.shape[0] == 1:
+        return _measure_one(scene, T_wc, noise)
     X_c = camera_points(T_wc, scene.target_points)
     f_true = project(X_c, scene.focal_px)
     f_measured = f_true + noise
@@ -148,6 +150,32 @@ def measure(scene: Scene, T_wc: np.ndarray, noise: np.ndarray) -> Measurement:
     if sensor is not None:
         f_measured = sensor.quantise(f_measured)
     return Measurement(f_true, f_measured, X_c[..., 2])
+
+
+def _measure_one(scene: Scene, T_wc: np.ndarray, noise: np.ndarray) -> Measurement:
+    """``measure`` of one camera T_wc (1, 4, 4) on Python floats: ``camera_points`` (the inverse pose, then
+    the points) and ``project`` in their batched order, so bit for bit the batch's row."""
+    (r0, r1, r2, _) = T = T_wc[0].tolist()
+    t0, t1, t2 = r0[3], r1[3], r2[3]
+    Rt = [[T[0][i], T[1][i], T[2][i]] for i in range(3)]
+    p = [-(Ri[0] * t0 + Ri[1] * t1 + Ri[2] * t2) for Ri in Rt]
+    (a, b, c), (d, e, f), (g, h, i) = Rt
+    p0, p1, p2 = p
+    focal = float(scene.focal_px)
+    tiny = np.finfo(float).tiny
+    X_c, f_true, f_measured = [], [], []
+    for (x, y, z), (nu, nv) in zip(scene.target_points.tolist(), noise[0].tolist()):
+        xc, yc, zc = (a * x + b * y + c * z) + p0, (d * x + e * y + f * z) + p1, (g * x + h * y + i * z) + p2
+        zd = zc if zc != 0.0 else tiny
+        u, v = focal * xc / zd, focal * yc / zd
+        X_c.append(zc)
+        f_true.append((u, v))
+        f_measured.append((u + nu, v + nv))
+    f_true, f_measured = np.array([f_true]), np.array([f_measured])
+    sensor = scene.sensor
+    if sensor is not None:
+        f_measured = sensor.quantise(f_measured)
+    return Measurement(f_true, f_measured, np.array([X_c]))
 
 
 def move(T_wc: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:

@@ -90,6 +90,8 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     xi = _check_last("xi", xi, (6,))
     v, w = xi[..., :3], xi[..., 3:]
     theta = np.linalg.norm(w, axis=-1)
+    if theta.shape == (1,):
+        return _se3_exp_one(xi[0].tolist(), theta)
     small = theta < _SMALL_ANGLE
     safe = np.where(small, 1.0, theta)
     b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
@@ -103,6 +105,30 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     T[..., :3, 3] = _matvec(V, v)
     T[..., 3, 3] = 1.0
     return T
+
+
+def _se3_exp_one(xi: list, theta: np.ndarray) -> np.ndarray:
+    """``se3_exp`` of one twist xi (6,) as Python floats, theta (1,) its rotation angle [rad]: the batched
+    expressions in the same order, with numpy's sin, cos and cube, so bit for bit the batch's row (about
+    20x faster at a batch of one). -> (1, 4, 4)."""
+    v0, v1, v2, w0, w1, w2 = xi
+    t = float(theta[0])
+    t2 = t * t
+    if t < _SMALL_ANGLE:
+        a, b, c = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+    else:
+        sin, cos, cube = float(np.sin(theta)[0]), float(np.cos(theta)[0]), float((theta**3)[0])
+        a, b, c = sin / t, (1.0 - cos) / t2, (t - sin) / cube
+    K = ((0.0, -w2, w1), (w2, 0.0, -w0), (-w1, w0, 0.0))
+    K2 = ((w0 * w0 - t2, w0 * w1, w0 * w2), (w1 * w0, w1 * w1 - t2, w1 * w2), (w2 * w0, w2 * w1, w2 * w2 - t2))
+    rows = []
+    for i in range(3):
+        Ki, K2i = K[i], K2[i]
+        R = [(float(i == j) + a * Ki[j]) + b * K2i[j] for j in range(3)]
+        V = [(float(i == j) + b * Ki[j]) + c * K2i[j] for j in range(3)]
+        rows.append(R + [V[0] * v0 + V[1] * v1 + V[2] * v2])
+    rows.append([0.0, 0.0, 0.0, 1.0])
+    return np.array([rows])
 
 
 def make_pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ bag reader's columnar decoder.
 
 from __future__ import annotations
 
+import functools
 import struct
 from dataclasses import dataclass
 
@@ -256,18 +257,41 @@ def marker_array_stamp(data: bytes) -> int:
 
 def _marker(w: Writer, stamp: int, frame_id: str, ns: str, marker_id: int, kind: int, action: int, width: float,
             rgba, points: np.ndarray) -> None:
-    w.header(stamp, frame_id)
+    points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
+    w.align(4)
+    middle, pad, tail = _marker_parts((len(w.buf) - HEADER_SIZE) % 8, frame_id, ns, marker_id, kind, action, width,
+                                      tuple(rgba), points.shape[0] > 0)
+    w.buf += TIME.pack(*divmod(int(stamp), NS_PER_S))
+    w.buf += middle
+    w.buf += _U32.pack(points.shape[0])
+    w.buf += pad
+    w.buf += points.tobytes()
+    w.buf += tail
+
+
+@functools.lru_cache(maxsize=256)
+def _marker_parts(phase: int, frame_id: str, ns: str, marker_id: int, kind: int, action: int, width: float, rgba: tuple,
+                  has_points: bool) -> tuple[bytes, bytes, bytes]:
+    """The bytes of a marker around its stamp and points, which are the same in every message: (``middle``:
+    from after the stamp up to the point count; ``pad``: from the count to the points; ``tail``: after the
+    points), for a marker whose stamp starts ``phase`` bytes past a multiple of 8 (CDR aligns to 8 bytes)."""
+    w = Writer()
+    w.buf += bytes(phase)
+    w.header(0, frame_id)
     w.string(ns)
     w.pack(_I32X3, marker_id, kind, action)
     w.pack(_POSE_SCALE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, width, 0.0, 0.0, align=8)  # pose, scale
     w.pack(_F32X4, *rgba)
     w.pack(_DURATION, 0, 0)
     w.u8(0)  # frame_locked
-    points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
-    w.pack(_U32, points.shape[0])  # geometry_msgs/Point[]
-    if points.shape[0]:
+    w.align(4)
+    middle = bytes(w.buf[HEADER_SIZE + phase + TIME.size:])
+    w.pack(_U32, 0)  # geometry_msgs/Point[]: its count, then the points (a multiple of 8 bytes)
+    count_end = len(w.buf)
+    if has_points:
         w.align(8)
-        w.buf += points.tobytes()
+    pad = bytes(w.buf[count_end:])
+    tail_start = len(w.buf)
     w.pack(_U32, 0)  # colors
     w.string("")  # texture_resource
     w.header(0, "")  # texture: sensor_msgs/CompressedImage
@@ -279,3 +303,4 @@ def _marker(w: Writer, stamp: int, frame_id: str, ns: str, marker_id: int, kind:
     w.string("")  # mesh_file: filename, data
     w.pack(_U32, 0)
     w.u8(0)  # mesh_use_embedded_materials
+    return middle, pad, bytes(w.buf[tail_start:])

@@ -36,11 +36,13 @@ from vs_graph.convert import Intrinsics, fill_points, halt_criteria, period_ns, 
 from vs_graph.params import ParameterError, declare, load_spec
 from vs_graph.runtime import run_node
 
-from vs_sim.scene_markers import CameraPath, encode_scene
+from vs_sim.scene_markers import CameraPath, SceneEncoder
 
 SPECS = load_spec("vs_sim", "parameters.yaml")
 RUNNING = "running"
 MAX_TIMINGS = 100_000
+NOISE_CHUNK = 64
+"""Measurements whose noise is drawn in one call (a batch of draws costs about what one costs)."""
 
 
 @dataclass
@@ -63,7 +65,8 @@ class Episode:
     published_at: float = 0.0
     twist_at: float = 0.0
     progress_at: float = 0.0
-    next_noise: tuple | None = None
+    noise: tuple = (0, np.zeros((0, 0, 2)))
+    """(k0, (K, N, 2) [px]): the pixel noise of measurements k0 .. k0 + K - 1."""
     timings: list = field(default_factory=list)
     """Per lockstep step (s): measurement published -> its twist, -> its progress, both -> next published."""
     running: bool = True
@@ -91,6 +94,7 @@ class SimNode(Node):
         self.metrics_lag = cfg["metrics_lag"] if cfg["wait_for_metrics"] else None
         self.camera = Intrinsics(self.scene.focal_px, self.scene.focal_px)
         self.episode: Episode | None = None
+        self._scene_encoder = SceneEncoder(self.scene, cfg["world_frame"])
         self.platform, self.robot_problem = self._make_platform(cfg["platform"], cfg["robot_description"],
                                                                 cfg["camera_mount"])
         self.undecodable = 0
@@ -241,7 +245,8 @@ class SimNode(Node):
         m = measure(self.scene, T, self._noise(ep, ep.k))
         ep.stamp, ep.twist = stamp, None
         frame, episode = self.cfg["camera_frame"], ep.info.episode
-        messages = [(pub, wire.encode_features(stamp, frame, episode, ep.k, *self.camera.from_core(f[0]), m.z_true[0]))
+        z = m.z_true[0]
+        messages = [(pub, wire.encode_features(stamp, frame, episode, ep.k, *self.camera.from_core(f[0]), z))
                     for pub, f in ((self._features_pub, m.f_measured), (self._true_pub, m.f_true))]
         if self.lockstep:  # after the features, so that the controller starts at once (it stamps with theirs)
             self._clock_ns = stamp
@@ -255,18 +260,20 @@ class SimNode(Node):
             messages.append((self._joints_pub, wire.encode_joint_state(stamp, "", self.platform.arm.joint_names, q)))
             arm_points = np.concatenate([arm_kinematics.link_origins(self.platform.arm, q[None])[0], T[None, :3, 3]])
         ep.path.add(T[:3, 3])
-        messages.append((self._markers_pub, encode_scene(stamp, self.cfg["world_frame"], self.scene, T, ep.path,
-                                                         arm_points, first=ep.k == 0)))
+        messages.append((self._markers_pub, self._scene_encoder.encode(stamp, T, ep.path, arm_points, first=ep.k == 0)))
         ep.recent.append((ep.k, messages))
         self._send(messages)
-        if self.lockstep:  # the next draw does not depend on the twist: take it while the controller works
-            ep.next_noise = (ep.k + 1, self._noise(ep, ep.k + 1))
 
     def _noise(self, ep: Episode, k: int) -> np.ndarray:
-        """Pixel noise (1, N, 2) [px] of measurement k (drawn ahead in lockstep)."""
-        if ep.next_noise is not None and ep.next_noise[0] == k:
-            return ep.next_noise[1]
-        return measurement_noise(ep.seeds, ep.noise_px, k, self.scene.target_points.shape[0])
+        """Pixel noise (1, N, 2) [px] of measurement k: ``measurement_noise`` of the episode's stream,
+        drawn for up to NOISE_CHUNK measurements at once (each draw a pure function of seed and k)."""
+        k0, draws = ep.noise
+        if not k0 <= k < k0 + draws.shape[0]:
+            count = max(1, min(NOISE_CHUNK, ep.info.max_iterations + 1 - k))
+            draws = measurement_noise(np.repeat(ep.seeds, count), np.repeat(ep.noise_px, count),
+                                      np.arange(k, k + count, dtype=np.uint64), self.scene.target_points.shape[0])
+            k0, ep.noise = k, (k, draws)
+        return draws[k - k0:k - k0 + 1]
 
     def _send(self, messages: list) -> None:
         for pub, msg in messages:
