@@ -14,6 +14,7 @@ streams, elementwise linear algebra), so its result does not depend on its batch
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -152,6 +153,14 @@ def measure(scene: Scene, T_wc: np.ndarray, noise: np.ndarray) -> Measurement:
     return Measurement(f_true, f_measured, X_c[..., 2])
 
 
+_TINY = float(np.finfo(float).tiny)
+
+
+@functools.lru_cache(maxsize=16)
+def _target_points(scene: Scene) -> list:
+    return scene.target_points.tolist()
+
+
 def _measure_one(scene: Scene, T_wc: np.ndarray, noise: np.ndarray) -> Measurement:
     """``measure`` of one camera T_wc (1, 4, 4) on Python floats: ``camera_points`` (the inverse pose, then
     the points) and ``project`` in their batched order, so bit for bit the batch's row."""
@@ -162,9 +171,9 @@ def _measure_one(scene: Scene, T_wc: np.ndarray, noise: np.ndarray) -> Measureme
     (a, b, c), (d, e, f), (g, h, i) = Rt
     p0, p1, p2 = p
     focal = float(scene.focal_px)
-    tiny = np.finfo(float).tiny
+    tiny = _TINY
     X_c, f_true, f_measured = [], [], []
-    for (x, y, z), (nu, nv) in zip(scene.target_points.tolist(), noise[0].tolist()):
+    for (x, y, z), (nu, nv) in zip(_target_points(scene), noise[0].tolist()):
         xc, yc, zc = (a * x + b * y + c * z) + p0, (d * x + e * y + f * z) + p1, (g * x + h * y + i * z) + p2
         zd = zc if zc != 0.0 else tiny
         u, v = focal * xc / zd, focal * yc / zd

@@ -89,7 +89,7 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     """
     xi = _check_last("xi", xi, (6,))
     v, w = xi[..., :3], xi[..., 3:]
-    theta = np.linalg.norm(w, axis=-1)
+    theta = np.sqrt(np.add.reduce(w * w, axis=-1))  # np.linalg.norm(w, axis=-1) without its checks
     if theta.shape == (1,):
         return _se3_exp_one(xi[0].tolist(), theta)
     small = theta < _SMALL_ANGLE

@@ -59,13 +59,36 @@ class Features:
 
 
 def encode_features(stamp: int, frame_id: str, episode: int, iteration: int, u, v, depth=()) -> bytes:
-    w = Writer()
-    w.header(stamp, frame_id)
-    w.pack(_U32X2, episode, iteration)
-    w.f64seq(u)
-    w.f64seq(v)
-    w.f64seq(depth)
-    return w.bytes()
+    """u, v, depth: sequences of floats (any shape, flattened) [px, px, m]. Laid out as ``Writer`` would,
+    with the frame's bytes built once (a step's messages are all in one frame)."""
+    parts = [ENCAPSULATION, TIME.pack(*divmod(int(stamp), NS_PER_S)), _frame_bytes(frame_id),
+             _U32X2.pack(episode, iteration)]
+    offset = _frame_end(frame_id) + _U32X2.size
+    for values in (u, v, depth):
+        data = np.ascontiguousarray(values, dtype="<f8").tobytes()
+        parts.append(_U32.pack(len(data) // 8))  # offset is a multiple of 4 here
+        offset += 4
+        if data:
+            pad = -offset % 8
+            parts.append(_PAD[pad])
+            parts.append(data)
+            offset += pad + len(data)
+    return b"".join(parts)
+
+
+_PAD = [bytes(n) for n in range(8)]
+
+
+@functools.lru_cache(maxsize=64)
+def _frame_bytes(frame_id: str) -> bytes:
+    """A header's frame_id as CDR (length, bytes, NUL) with the padding to 4 bytes after it."""
+    data = frame_id.encode()
+    return _U32.pack(len(data) + 1) + data + b"\x00" + _PAD[-(len(data) + 1) % 4]
+
+
+def _frame_end(frame_id: str) -> int:
+    """The CDR offset (past the encapsulation) after a header of ``frame_id`` and its padding to 4."""
+    return TIME.size + len(_frame_bytes(frame_id))
 
 
 def decode_features(data: bytes) -> Features:

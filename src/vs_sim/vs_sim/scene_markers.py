@@ -7,6 +7,8 @@ Foxglove show it from any single message: live, from a bag, or after a late join
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 
 from vs_core.geometry import transform_points
@@ -24,6 +26,7 @@ ARM_RGBA = (0.6, 0.6, 0.6, 1.0)
 ARM_WIDTH_M = 0.02
 _FRUSTUM_EDGES = np.array([[0, 1], [0, 2], [0, 3], [0, 4], [1, 2], [2, 3], [3, 4], [4, 1]])
 _FRUSTUM_EDGES_FLAT = _FRUSTUM_EDGES.ravel().tolist()
+_FRUSTUM_STRUCT = struct.Struct("<48d")
 
 
 def frustum_points(scene: Scene, T_wc: np.ndarray) -> np.ndarray:
@@ -89,7 +92,7 @@ class SceneEncoder:
         ``transform_points``' order (the same values), (16, 3) [m]."""
         r0, r1, r2, _ = T_wc.tolist()
         world = [[(r[0] * x + r[1] * y + r[2] * z) + r[3] for r in (r0, r1, r2)] for x, y, z in self._corners]
-        return np.array([world[i] for i in _FRUSTUM_EDGES_FLAT])
+        return np.frombuffer(_FRUSTUM_STRUCT.pack(*(c for i in _FRUSTUM_EDGES_FLAT for c in world[i])), "<f8").reshape(16, 3)
 
     def encode(self, stamp: int, T_wc: np.ndarray, path: CameraPath, arm_points: np.ndarray | None = None,
                first: bool = False) -> bytes:

@@ -9,6 +9,7 @@ episode. Topics, QoS and the lockstep protocol: docs/node-graph.md.
 from __future__ import annotations
 
 import collections
+import math
 import time
 from importlib import resources
 from dataclasses import dataclass, field
@@ -311,7 +312,7 @@ class SimNode(Node):
         except cdr.DecodeError as exc:
             self._undecodable("cmd_twist", exc)
             return
-        if not np.all(np.isfinite(twist)):
+        if not all(map(math.isfinite, twist.tolist())):
             self.get_logger().error("non-finite twist ignored", throttle_duration_sec=1.0)
             return
         if not self.lockstep:
