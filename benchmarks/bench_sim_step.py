@@ -53,6 +53,15 @@ def run(steps: int) -> float:
         rclpy.try_shutdown(context=context)
 
 
+def feed_ms(n: int = 20_000) -> float:
+    """CPU ms of encoding one step's twist and progress (part of the figure, not of the node)."""
+    start = time.process_time()
+    for k in range(n):
+        wire.encode_twist_stamped(k, "camera", TWIST)
+        wire.encode_progress(k, 1, k, "running", 1.0)
+    return (time.process_time() - start) / n * 1e3
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000)
@@ -61,7 +70,7 @@ def main() -> None:
     times = [run(args.steps) for _ in range(args.repeats)]
     print(f"sim_node lockstep step: {min(times):.3f} ms CPU (min of {args.repeats} x {args.steps} steps; "
           f"all {', '.join(f'{t:.3f}' for t in times)}; includes encoding the fed twist and progress, "
-          f"~0.01 ms; load {os.getloadavg()[0]:.1f})")
+          f"{feed_ms():.3f} ms; load {os.getloadavg()[0]:.1f})")
 
 
 if __name__ == "__main__":

@@ -113,10 +113,8 @@ decode_clock = stamp_of
 
 def encode_pose(stamp: int, frame_id: str, position, quaternion) -> bytes:
     """position (x, y, z) [m], quaternion (x, y, z, w)."""
-    w = Writer()
-    w.header(stamp, frame_id)
-    w.pack(_VEC7, *position, *quaternion, align=8)
-    return w.bytes()
+    return b"".join((ENCAPSULATION, TIME.pack(*divmod(int(stamp), NS_PER_S)), _frame_bytes(frame_id),
+                     _PAD[-_frame_end(frame_id) % 8], _VEC7.pack(*position, *quaternion)))
 
 
 def decode_pose(data: bytes) -> tuple[int, str, tuple, tuple]:

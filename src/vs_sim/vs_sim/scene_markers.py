@@ -92,7 +92,7 @@ class SceneEncoder:
         ``transform_points``' order (the same values), (16, 3) [m]."""
         r0, r1, r2, _ = T_wc.tolist()
         world = [[(r[0] * x + r[1] * y + r[2] * z) + r[3] for r in (r0, r1, r2)] for x, y, z in self._corners]
-        return np.frombuffer(_FRUSTUM_STRUCT.pack(*(c for i in _FRUSTUM_EDGES_FLAT for c in world[i])), "<f8").reshape(16, 3)
+        return np.frombuffer(_FRUSTUM_STRUCT.pack(*[c for i in _FRUSTUM_EDGES_FLAT for c in world[i]]), "<f8").reshape(16, 3)
 
     def encode(self, stamp: int, T_wc: np.ndarray, path: CameraPath, arm_points: np.ndarray | None = None,
                first: bool = False) -> bytes:
