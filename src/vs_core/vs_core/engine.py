@@ -142,8 +142,9 @@ def measure(scene: Scene, T_wc: np.ndarray, noise: np.ndarray) -> Measurement:
     """What cameras at T_wc (B, 4, 4) (goal frame) measure of ``scene``'s target, with pixel noise
     (B, N, 2) [px] (``measurement_noise``) added to the true features, then, with a finite sensor, put on
     its pixel grid (``Sensor.quantise``, docs/spec.md "Sensor")."""
+    T_wc = np.asarray(T_wc, dtype=float)
     if T_wc.shape[0] == 1:
-        return _measure_one(scene, T_wc, noise)
+        return _measure_one(scene, T_wc, np.asarray(noise, dtype=float))
     X_c = camera_points(T_wc, scene.target_points)
     f_true = project(X_c, scene.focal_px)
     f_measured = f_true + noise

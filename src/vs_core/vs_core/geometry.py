@@ -109,8 +109,7 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
 
 def _se3_exp_one(xi: list, theta: np.ndarray) -> np.ndarray:
     """``se3_exp`` of one twist xi (6,) as Python floats, theta (1,) its rotation angle [rad]: the batched
-    expressions in the same order, with numpy's sin, cos and cube, so bit for bit the batch's row (about
-    20x faster at a batch of one). -> (1, 4, 4)."""
+    expressions in the same order, with numpy's sin, cos and cube, so bit for bit the batch's row. -> (1, 4, 4)."""
     v0, v1, v2, w0, w1, w2 = xi
     t = float(theta[0])
     t2 = t * t
