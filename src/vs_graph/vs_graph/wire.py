@@ -15,6 +15,7 @@ bag reader's columnar decoder.
 
 from __future__ import annotations
 
+import functools
 import struct
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -59,13 +60,36 @@ class Features:
 
 
 def encode_features(stamp: int, frame_id: str, episode: int, iteration: int, u, v, depth=()) -> bytes:
-    w = Writer()
-    w.header(stamp, frame_id)
-    w.pack(_U32X2, episode, iteration)
-    w.f64seq(u)
-    w.f64seq(v)
-    w.f64seq(depth)
-    return w.bytes()
+    """u, v, depth: sequences of floats (any shape, flattened) [px, px, m]. Laid out as ``Writer`` would,
+    with the frame's bytes built once (a step's messages are all in one frame)."""
+    parts = [ENCAPSULATION, TIME.pack(*divmod(int(stamp), NS_PER_S)), _frame_bytes(frame_id),
+             _U32X2.pack(episode, iteration)]
+    offset = _frame_end(frame_id) + _U32X2.size
+    for values in (u, v, depth):
+        data = np.ascontiguousarray(values, dtype="<f8").tobytes()
+        parts.append(_U32.pack(len(data) // 8))  # offset is a multiple of 4 here
+        offset += 4
+        if data:
+            pad = -offset % 8
+            parts.append(_PAD[pad])
+            parts.append(data)
+            offset += pad + len(data)
+    return b"".join(parts)
+
+
+_PAD = [bytes(n) for n in range(8)]
+
+
+@functools.lru_cache(maxsize=64)
+def _frame_bytes(frame_id: str) -> bytes:
+    """A header's frame_id as CDR (length, bytes, NUL) with the padding to 4 bytes after it."""
+    data = frame_id.encode()
+    return _U32.pack(len(data) + 1) + data + b"\x00" + _PAD[-(len(data) + 1) % 4]
+
+
+def _frame_end(frame_id: str) -> int:
+    """The CDR offset (past the encapsulation) after a header of ``frame_id`` and its padding to 4."""
+    return TIME.size + len(_frame_bytes(frame_id))
 
 
 def decode_features(data: bytes) -> Features:
@@ -124,10 +148,8 @@ decode_clock = stamp_of
 
 def encode_pose(stamp: int, frame_id: str, position, quaternion) -> bytes:
     """position (x, y, z) [m], quaternion (x, y, z, w)."""
-    w = Writer()
-    w.header(stamp, frame_id)
-    w.pack(_VEC7, *position, *quaternion, align=8)
-    return w.bytes()
+    return b"".join((ENCAPSULATION, TIME.pack(*divmod(int(stamp), NS_PER_S)), _frame_bytes(frame_id),
+                     _PAD[-_frame_end(frame_id) % 8], _VEC7.pack(*position, *quaternion)))
 
 
 def decode_pose(data: bytes) -> tuple[int, str, tuple, tuple]:
@@ -296,18 +318,41 @@ def marker_array_stamp(data: bytes) -> int:
 
 def _marker(w: Writer, stamp: int, frame_id: str, ns: str, marker_id: int, kind: int, action: int, width: float,
             rgba, points: np.ndarray) -> None:
-    w.header(stamp, frame_id)
+    points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
+    w.align(4)
+    middle, pad, tail = _marker_parts((len(w.buf) - HEADER_SIZE) % 8, frame_id, ns, marker_id, kind, action, width,
+                                      tuple(rgba), points.shape[0] > 0)
+    w.buf += TIME.pack(*divmod(int(stamp), NS_PER_S))
+    w.buf += middle
+    w.buf += _U32.pack(points.shape[0])
+    w.buf += pad
+    w.buf += points.tobytes()
+    w.buf += tail
+
+
+@functools.lru_cache(maxsize=256)
+def _marker_parts(phase: int, frame_id: str, ns: str, marker_id: int, kind: int, action: int, width: float, rgba: tuple,
+                  has_points: bool) -> tuple[bytes, bytes, bytes]:
+    """The bytes of a marker around its stamp and points, which are the same in every message: (``middle``:
+    from after the stamp up to the point count; ``pad``: from the count to the points; ``tail``: after the
+    points), for a marker whose stamp starts ``phase`` bytes past a multiple of 8 (CDR aligns to 8 bytes)."""
+    w = Writer()
+    w.buf += bytes(phase)
+    w.header(0, frame_id)
     w.string(ns)
     w.pack(_I32X3, marker_id, kind, action)
     w.pack(_POSE_SCALE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, width, 0.0, 0.0, align=8)  # pose, scale
     w.pack(_F32X4, *rgba)
     w.pack(_DURATION, 0, 0)
     w.u8(0)  # frame_locked
-    points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
-    w.pack(_U32, points.shape[0])  # geometry_msgs/Point[]
-    if points.shape[0]:
+    w.align(4)
+    middle = bytes(w.buf[HEADER_SIZE + phase + TIME.size:])
+    w.pack(_U32, 0)  # geometry_msgs/Point[]: its count, then the points (a multiple of 8 bytes)
+    count_end = len(w.buf)
+    if has_points:
         w.align(8)
-        w.buf += points.tobytes()
+    pad = bytes(w.buf[count_end:])
+    tail_start = len(w.buf)
     w.pack(_U32, 0)  # colors
     w.string("")  # texture_resource
     w.header(0, "")  # texture: sensor_msgs/CompressedImage
@@ -319,3 +364,4 @@ def _marker(w: Writer, stamp: int, frame_id: str, ns: str, marker_id: int, kind:
     w.string("")  # mesh_file: filename, data
     w.pack(_U32, 0)
     w.u8(0)  # mesh_use_embedded_materials
+    return middle, pad, bytes(w.buf[tail_start:])
