@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -19,10 +21,13 @@ def check_points(x: np.ndarray, y: np.ndarray, depth: np.ndarray, n_points: int,
         return f"depth has {depth.size} values for {x.size} points"
     if need_depth and depth.size == 0:
         return "no depth, but the depth mode needs it"
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and np.all(np.isfinite(depth))):
+    values = x.ravel().tolist() + y.ravel().tolist()
+    depths = depth.ravel().tolist()
+    if not (all(map(math.isfinite, values)) and all(map(math.isfinite, depths))):
         return "NaN or inf in the points"
-    if depth.size and np.any(depth <= 0.0):
-        return f"point(s) {np.flatnonzero(depth <= 0.0).tolist()} at or behind the camera (depth <= 0)"
+    behind = [i for i, d in enumerate(depths) if d <= 0.0]
+    if behind:
+        return f"point(s) {behind} at or behind the camera (depth <= 0)"
     return None
 
 
@@ -35,6 +40,8 @@ def saturate(twist: np.ndarray, max_linear: float, max_angular: float) -> tuple[
     twist = np.asarray(twist, dtype=float)
     scale = 1.0
     for part, limit in ((twist[:3], max_linear), (twist[3:], max_angular)):
+        if limit == math.inf:  # no norm exceeds it (NaN's comparison is False too)
+            continue
         norm = float(np.linalg.norm(part))
         if norm > limit:
             scale = min(scale, limit / norm)

@@ -33,7 +33,6 @@ from vs_core import gains as core_gains
 from vs_core.adaptive import AdaptiveGain, with_schedule
 from vs_core.control import LAWS, Goal, LawStatus, make_law
 from vs_core.depth_filter import DepthFilter
-from vs_core.halt import mean_point_error
 from vs_core.scene import ESTIMATED, depth_estimate
 from vs_graph.convert import Intrinsics
 from vs_graph.wire import Features
@@ -313,7 +312,7 @@ class Servo:
             code = ControllerStatus.DISENGAGED if not self.engaged else ControllerStatus.MALFORMED_INPUT
             return Decision(ZERO, code, message=self._disengaged(problem), stamp_ns=now_ns)
         f = self._intrinsics.to_core(x, y)[None]
-        error = float(mean_point_error(f, self._goal.features)[0])
+        error = self._mean_error(f[0])
         if not self.engaged:
             return Decision(ZERO, ControllerStatus.DISENGAGED, 0, error, self._disengaged(f"error {error:.3f} px"), stamp_ns=now_ns)
         if self._state is _UNSET:
@@ -339,16 +338,23 @@ class Servo:
             return Decision(ZERO, ControllerStatus.LAW_FAILURE, law_status, error, LawStatus(law_status).name.lower(),
                             stamp_ns=stop_ns)
         twist = out.twist[0] * self.rate_hz
-        if not np.all(np.isfinite(twist)):
+        if not all(map(math.isfinite, twist.tolist())):
             return Decision(ZERO, ControllerStatus.LAW_FAILURE, 0, error, "the law gave a non-finite twist", stamp_ns=stop_ns)
         self._state = out.state
         twist, scale = saturate(twist, p["max_linear_speed"], p["max_angular_speed"])
         notes = [] if scale == 1.0 else [f"saturated (scale {scale:.3g})"]
-        change, accel_scale = saturate(twist - self._last_twist, *self._accel_step)
-        if accel_scale < 1.0:
-            twist = self._last_twist + change
-            notes.append(f"acceleration limited (scale {accel_scale:.3g})")
-        return Decision(twist, ControllerStatus.OK, 0, error, "; ".join(notes), stamp_ns=msg.stamp)
+        if self._accel_step != (math.inf, math.inf):  # else no change is limited
+            change, accel_scale = saturate(twist - self._last_twist, *self._accel_step)
+            if accel_scale < 1.0:
+                twist = self._last_twist + change
+                notes.append(f"acceleration limited (scale {accel_scale:.3g})")
+        return Decision(twist, ControllerStatus.OK, 0, error, "; ".join(notes) if notes else "", stamp_ns=msg.stamp)
+
+    def _mean_error(self, f: np.ndarray) -> float:
+        """vs_core.halt.mean_point_error of core features f (N, 2) [px] from the goal's, its value bit for bit:
+        the same roundings on Python floats, then numpy's own sum of the N norms."""
+        d = (f - self._goal.features).tolist()
+        return float(np.add.reduce([math.sqrt(u * u + v * v) for u, v in d])) / len(d)
 
     def _at_goal(self, error: float) -> bool:
         """Whether to stop at the goal: below success_px, then (episode) for the rest of the episode or

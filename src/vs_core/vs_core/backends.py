@@ -34,11 +34,22 @@ import operator
 
 import numpy as np
 
-__all__ = ["FLOAT_BATCH", "Arrays", "Floats", "run"]
+__all__ = ["FLOAT_BATCH", "Arrays", "Floats", "broadcast_shapes", "run"]
 
 FLOAT_BATCH = 6
 """Batches of up to this many episodes run on Python floats, one episode after the other (a
 controller node's batch of one, the engine's last running episodes)."""
+
+
+def broadcast_shapes(*shapes: tuple[int, ...]) -> tuple[int, ...]:
+    """np.broadcast_shapes, without its cost (a few microseconds) where the shapes other than () agree."""
+    batch = ()
+    for shape in shapes:
+        if shape and shape != batch:
+            if batch:
+                return np.broadcast_shapes(*shapes)
+            batch = shape
+    return batch
 
 
 # ---------------------------------------------------------------------------------------------

@@ -104,7 +104,10 @@ def image_to_core(xy: np.ndarray, fx: float, fy: float, cx: float, cy: float) ->
     """Image coordinates (..., N, 2) [px] -> core features (..., N, 2) [px]: u = x - cx,
     v = (y - cy) fx / fy (relative to the principal point, square pixels of focal length fx)."""
     xy = np.asarray(xy, dtype=float)
-    return np.stack([xy[..., 0] - cx, (xy[..., 1] - cy) * (fx / fy)], -1)
+    f = np.empty(xy.shape[:-1] + (2,))
+    np.subtract(xy[..., 0], cx, out=f[..., 0])
+    np.multiply(xy[..., 1] - cy, fx / fy, out=f[..., 1])
+    return f
 
 
 def core_to_image(f: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
@@ -128,7 +131,7 @@ def interaction_matrix(f: np.ndarray, z: np.ndarray, focal_px: float | np.ndarra
     if z.shape[-1:] != f.shape[-2:-1]:
         raise ValueError(f"z must have shape (..., {f.shape[-2]}) to match f {f.shape}, got {z.shape}")
     lam = np.asarray(focal_px, dtype=float)
-    batch = np.broadcast_shapes(f.shape[:-2], z.shape[:-1], lam.shape)
+    batch = backends.broadcast_shapes(f.shape[:-2], z.shape[:-1], lam.shape)
     xp, rows = backends.run(_interaction_rows, batch, [(f, 2), (z, 1), (lam, 0)])
     return xp.pack(rows)
 

@@ -119,7 +119,7 @@ class LawOutput:
 
 def infinity_norm(*parts: np.ndarray) -> np.ndarray:
     """max |x_i| (...) over the last axes of ``parts`` (each (..., n_j)), the norm vpAdaptiveGain takes."""
-    return functools.reduce(np.maximum, (np.max(np.abs(p), axis=-1) for p in parts))
+    return functools.reduce(np.maximum, [np.abs(p).max(axis=-1) for p in parts])
 
 
 def point_error(f: np.ndarray, f_star: np.ndarray) -> np.ndarray:
@@ -158,7 +158,7 @@ _CODE_OK, _CODE_SINGULAR_JACOBIAN, _CODE_HOMOGRAPHY_FAILED, _CODE_NO_VALID_DECOM
 
 
 def _status(ok: np.ndarray, failure: LawStatus) -> np.ndarray:
-    return np.where(ok, LawStatus.OK, failure).astype(np.int8)
+    return np.where(ok, _CODE_OK, np.int8(failure))
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,9 @@ batch of one equals its row of a batch of many, bit for bit.
 
 from __future__ import annotations
 
+import math
+import operator
+
 import numpy as np
 
 from vs_core import backends
@@ -47,12 +50,12 @@ def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = PINV_RCOND) -> tuple[np.n
         raise ValueError(f"A must have shape (..., m, n) with m, n >= 1, got {A.shape}")
     if b.shape[-1:] != A.shape[-2:-1]:
         raise ValueError(f"b must have shape (..., {A.shape[-2]}) to match A {A.shape}, got {b.shape}")
-    if not (np.isfinite(rcond) and 0.0 <= rcond < 1.0):
+    if not (math.isfinite(rcond) and 0.0 <= rcond < 1.0):
         raise ValueError(f"rcond must be in [0, 1), got {rcond!r}")
     multi = b.ndim == A.ndim
     if not multi:
         b = b[..., None, :]
-    batch = np.broadcast_shapes(A.shape[:-2], b.shape[:-2])
+    batch = backends.broadcast_shapes(A.shape[:-2], b.shape[:-2])
     if A.shape[-2] >= A.shape[-1]:
         xp, (x, fast) = backends.run(_normal_equations, batch, [(A, 2), (b, 2)])
         x, fast = xp.pack(x), xp.pack(fast, bool)
@@ -180,7 +183,8 @@ def _sum(xs: list):
 def _dot(a: list, b: list):
     """Sum of a[k] * b[k] in a fixed sequential order (np.sum's pairwise order depends on the
     memory layout, hence on the batch size)."""
-    s = a[0] * b[0]
-    for k in range(1, len(a)):
-        s = s + a[k] * b[k]
+    products = map(operator.mul, a, b)
+    s = next(products)
+    for p in products:
+        s = s + p
     return s

@@ -80,9 +80,14 @@ class Intrinsics:
         """Image coordinates x, y (N,) [px] -> core features (N, 2): (x - cx, (y - cy) * fx / fy)."""
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
+        if x.shape != y.shape:
+            return np.stack([x, y], -1)  # its error names the shapes
+        xy = np.empty(x.shape + (2,))  # np.stack's values, at a fraction of its cost on a few points
+        xy[..., 0] = x
+        xy[..., 1] = y
         if self.is_core:
-            return np.stack([x, y], -1)
-        return image_to_core(np.stack([x, y], -1), self.fx, self.fy, self.cx, self.cy)
+            return xy
+        return image_to_core(xy, self.fx, self.fy, self.cx, self.cy)
 
     def from_core(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Core features f (..., N, 2) -> image coordinates x, y (..., N) [px]."""
