@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from vs_core import homography
+from vs_core import backends, homography
 from vs_core.camera import FOCAL_PX, interaction_matrix
 from vs_core.geometry import so3_exp, so3_log
 from vs_core.linalg import lstsq
@@ -104,6 +104,23 @@ class Goal:
         """PC&SH's segment (i, j): ``longest_segment`` of the (first) goal, found once per goal."""
         return longest_segment(self.features.reshape(-1, *self.features.shape[-2:])[0])
 
+    @functools.cached_property
+    def interaction(self) -> np.ndarray:
+        """L* (..., 2N, 6) at the goal features and depths (``interaction_matrix``; read-only), found once per goal."""
+        L = interaction_matrix(self.features, self.depths, self.focal_px)
+        L.setflags(write=False)
+        return L
+
+    @functools.cached_property
+    def sigma(self) -> np.ndarray:
+        """PC&SH's sigma* (...) [px] of the goal features (``polygon_sigma``), found once per goal."""
+        return polygon_sigma(self.features)
+
+    @functools.cached_property
+    def segment_angle(self) -> np.ndarray:
+        """PC&SH's theta* (...) [rad]: ``segment_angle`` of the goal features on ``segment``, found once per goal."""
+        return segment_angle(self.features, *self.segment)
+
 
 @dataclass(frozen=True)
 class LawOutput:
@@ -122,6 +139,14 @@ def infinity_norm(*parts: np.ndarray) -> np.ndarray:
     return functools.reduce(np.maximum, [np.abs(p).max(axis=-1) for p in parts])
 
 
+def _stack(arrays: list, axis: int) -> np.ndarray:
+    """np.stack of the arrays broadcast to one shape (np.broadcast_arrays costs microseconds where they agree)."""
+    shape = arrays[0].shape
+    if any(a.shape != shape for a in arrays):
+        arrays = np.broadcast_arrays(*arrays)
+    return np.stack(arrays, axis)
+
+
 def point_error(f: np.ndarray, f_star: np.ndarray) -> np.ndarray:
     """Stacked point error e = f - f* (..., 2N), interleaved like ``interaction_matrix`` rows."""
     d = np.asarray(f, dtype=float) - f_star
@@ -133,7 +158,7 @@ def interaction(goal: Goal, f: np.ndarray, z: np.ndarray, choice: str) -> np.nda
     mean (``mean``), as ViSP's vpServo CURRENT / DESIRED / MEAN."""
     if choice == "current":
         return interaction_matrix(f, z, goal.focal_px)
-    L_goal = interaction_matrix(goal.features, goal.depths, goal.focal_px)
+    L_goal = goal.interaction
     if choice == "goal":
         return np.broadcast_to(L_goal, np.broadcast_shapes(f.shape[:-2], L_goal.shape[:-2]) + L_goal.shape[-2:])
     if choice == "mean":
@@ -226,7 +251,9 @@ def make_law(method: str, goal: Goal, gains: np.ndarray, interaction: str = "cur
 def polygon_sigma(f: np.ndarray) -> np.ndarray:
     """sigma (...) [px]: square root of the area of the feature polygon f (..., N, 2), points in order."""
     u, v = f[..., 0], f[..., 1]
-    twice_area = np.sum(u * np.roll(v, -1, axis=-1) - np.roll(u, -1, axis=-1) * v, axis=-1)
+    u_next = np.concatenate([u[..., 1:], u[..., :1]], -1)  # np.roll(u, -1, axis=-1), at a fraction of its cost
+    v_next = np.concatenate([v[..., 1:], v[..., :1]], -1)
+    twice_area = np.sum(u * v_next - u_next * v, axis=-1)
     return np.sqrt(np.abs(twice_area) / 2.0)
 
 
@@ -319,24 +346,24 @@ class PCSH(Law):
         f = np.asarray(f, dtype=float)
         f_star = self.goal.features
         i, j = self.goal.segment
-        sigma, sigma_star = polygon_sigma(f), polygon_sigma(f_star)
+        sigma = polygon_sigma(f)
         sigma_ok = sigma > 0
-        log_ratio = np.log(sigma_star / np.where(sigma_ok, sigma, 1.0))
-        angle = wrap_angle(segment_angle(f, i, j) - segment_angle(f_star, i, j))
+        log_ratio = np.log(self.goal.sigma / np.where(sigma_ok, sigma, 1.0))
+        angle = wrap_angle(segment_angle(f, i, j) - self.goal.segment_angle)
         tz = self.gains[..., 2] * log_ratio
         wz = self.gains[..., 5] * angle
         L = interaction(self.goal, f, z, self.interaction)
         L_xy, L_z = L[..., PCSH_XY], L[..., PCSH_Z]
-        r_z = np.stack(np.broadcast_arrays(tz, wz), -1)
+        r_z = _stack([tz, wz], -1)
         e = point_error(f, f_star)
         coupling = np.sum(L_z * r_z[..., None, :], axis=-1)
-        x, ok_e = lstsq(L_xy, np.stack(np.broadcast_arrays(e, coupling), -2))
+        x, ok_e = lstsq(L_xy, _stack([e, coupling], -2))
         r_xy = -self.gains[..., PCSH_XY] * x[..., 0, :] - x[..., 1, :]
         ok = ok_e & sigma_ok
-        twist = np.zeros(np.broadcast_shapes(r_xy.shape[:-1], r_z.shape[:-1]) + (6,))
+        twist = np.zeros(backends.broadcast_shapes(r_xy.shape[:-1], r_z.shape[:-1]) + (6,))
         twist[..., PCSH_XY] = r_xy
         twist[..., PCSH_Z] = r_z
-        error_norm = infinity_norm(e / self.goal.focal_px, np.stack(np.broadcast_arrays(log_ratio, angle), -1))
+        error_norm = infinity_norm(e / self.goal.focal_px, _stack([log_ratio, angle], -1))
         return LawOutput(np.where(ok[..., None], twist, 0.0), _status(ok, LawStatus.SINGULAR_JACOBIAN), None,
                          error_norm)
 
@@ -455,19 +482,19 @@ class KD(HomographyLaw):
     def __call__(self, f: np.ndarray, z: np.ndarray, state: homography.HomographyState) -> LawOutput:
         f = np.asarray(f, dtype=float)
         motion = plane_motion(self.goal, f, state, self.decomposition)
-        d_hat = np.mean(z, axis=-1)
+        d_hat = np.add.reduce(z, axis=-1) / z.shape[-1]  # np.mean's value, without its wrapper
         v = self.gains[..., :3] * d_hat[..., None] * motion.t_over_d
         L = interaction(self.goal, f, z, self.interaction)
         L_v, L_w = L[..., :3], L[..., 3:]
-        e, coupling = np.broadcast_arrays(point_error(f, self.goal.features), np.sum(L_v * v[..., None, :], axis=-1))
-        x, ok = lstsq(L_w, np.stack([e, coupling], -2))
+        e = point_error(f, self.goal.features)
+        x, ok = lstsq(L_w, _stack([e, np.sum(L_v * v[..., None, :], axis=-1)], -2))
         w = -self.gains[..., 3:] * x[..., 0, :] - x[..., 1, :]
         status = np.where((motion.status == _CODE_OK) & ~ok, _CODE_SINGULAR_JACOBIAN, motion.status)
         return _partitioned_output(v, w, status, motion.state, infinity_norm(motion.t_over_d, e / self.goal.focal_px))
 
 
 def _partitioned_output(v: np.ndarray, w: np.ndarray, status: np.ndarray, state, error_norm: np.ndarray) -> LawOutput:
-    twist = np.concatenate(np.broadcast_arrays(v, w), axis=-1)
+    twist = np.concatenate([v, w] if v.shape == w.shape else np.broadcast_arrays(v, w), axis=-1)
     ok = (status == _CODE_OK) & np.isfinite(twist).all(axis=-1)
     status = np.where((status == _CODE_OK) & ~ok, _CODE_SINGULAR_JACOBIAN, status).astype(np.int8, copy=False)
     return LawOutput(np.where(ok[..., None], twist, 0.0), status, state, error_norm)
