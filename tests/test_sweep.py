@@ -247,3 +247,44 @@ def test_an_ablation_with_its_own_gains_runs_with_them_and_others_with_the_sweep
     assert (goal[list(GAIN_COLUMNS)].to_numpy() == [0.1, 0.1, 0.2, 0.3, 0.3, 0.15]).all()
     assert stored.AblationInfo.read(tmp_path / stored.ABLATIONS / "slow").change == \
         "one gain 0.05 on every DOF of every method"
+
+
+def test_an_ablation_takes_the_sweeps_rows_of_the_methods_it_does_not_change(tmp_path):
+    # The homography solution rule changes 2.5D's law, not IBVS's: IBVS's ablation rows are the sweep's own
+    # (its first trials), taken from the sweep's table; 2.5D's run. The tables equal an ablation run in full.
+    grid = {"methods": ["ibvs", "2.5d"], "tasks": {"t1": [30, 170], "t3": [40]}, "depth_modes": [True]}
+    cfg = config(**grid, ablations={"first": {"decomposition": "first", "trials": 2},
+                                    "goal_L": {"interaction": "goal", "trials": 2}})
+    acfg = cfg.ablation("first")
+    assert sweep.unchanged_methods(cfg, acfg, own_gains=False) == ("ibvs",)
+    assert sweep.unchanged_methods(cfg, acfg, own_gains=True) == ()
+    assert sweep.unchanged_methods(cfg, cfg.ablation("goal_L"), own_gains=False) == ()
+    results = sweep.run_sweep(cfg, tmp_path / "a", workers=1, progress=False, log=quiet).results
+    pairs = sweep.run_ablations(cfg, tmp_path / "a", results, workers=1, progress=False, log=quiet)
+    sweep.run_ablations(cfg, tmp_path / "b", results, workers=1, progress=False, log=quiet, borrow=False)
+    assert any(m == "ibvs" for m, _ in pairs) and any(m == "2.5d" for m, _ in pairs)
+    for name in ("first", "goal_L"):
+        a, b = tmp_path / "a" / stored.ABLATIONS / name, tmp_path / "b" / stored.ABLATIONS / name
+        pd.testing.assert_frame_equal(tables.read_results(a), tables.read_results(b))
+        assert (a / "results.csv").read_bytes() == (b / "results.csv").read_bytes()
+    episodes = [e for e in acfg.episodes() if (e.method, e.task) in pairs]
+    ran = [r["episodes_run"] for r in sweep.Store(tmp_path / "a" / stored.ABLATIONS / "first").runs()]
+    assert ran == [sum(e.method == "2.5d" for e in episodes)] and 0 < ran[0] < len(episodes)
+    # what was taken is the sweep's row of each episode, not a re-run
+    first = tables.read_results(tmp_path / "a" / stored.ABLATIONS / "first")
+    ibvs = first[first["method"] == "ibvs"].reset_index(drop=True)
+    keys = list(sweep.EPISODE_KEYS)
+    own = results.merge(ibvs[keys], on=keys)[list(RESULT_COLUMNS)]
+    pd.testing.assert_frame_equal(ibvs[list(RESULT_COLUMNS)], own)
+
+
+def test_chunks_of_several_sweeps_on_one_pool_give_each_sweeps_rows(tmp_path):
+    # Two sweeps whose chunks share first indices, on one pool, costliest chunk first: each store gets its own.
+    a, b = config(trials=2), config(methods=["pcsh"], trials=3)
+    runs = sweep.run_sweeps([sweep.SweepSpec(a, tmp_path / "a", cost=lambda eps: len(eps)),
+                             sweep.SweepSpec(b, tmp_path / "b", cost=lambda eps: 2 * len(eps))],
+                            workers=2, chunk_size=7, progress=False, log=quiet)
+    for cfg, run in zip((a, b), runs):
+        expected = pd.DataFrame(batch.run_episodes(cfg.episodes(), cfg.base_seed), columns=list(RESULT_COLUMNS))
+        pd.testing.assert_frame_equal(run.results, expected, check_dtype=False)
+        assert run.episodes_run == len(cfg.episodes())

@@ -386,7 +386,7 @@ def cmd_sweep(args) -> int:
                           progress=_progress(args), restart=args.restart, gains_path=gains_path, **engine)
     (out / "config.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     (out / VERSIONS).write_text(json.dumps(_versions(gains_path), indent=2) + "\n")
-    tables.write_results(out, run.results)
+    cells = tables.write_results(out, run.results)
     print(tables.summary_text(run.results))
     print(f"{len(run.results)} episodes -> {out / 'results.parquet'}, {out / 'results.csv'} "
           f"({run.episodes_run} run now in {run.elapsed_s:.1f} s, {run.episodes_resumed} resumed)")
@@ -394,7 +394,8 @@ def cmd_sweep(args) -> int:
     if cfg.ablations and not args.no_ablations:
         start = time.perf_counter()
         sweep.run_ablations(cfg, out, run.results, workers=args.workers, scheduler=args.scheduler,
-                            progress=_progress(args), gains_path=gains_path, restart=args.restart)
+                            progress=_progress(args), gains_path=gains_path, restart=args.restart, cells=cells,
+                            borrow=not graph)
         print(f"ablations: {len(cfg.ablations)} in {time.perf_counter() - start:.1f} s")
     if not args.no_report:
         path = report.build(out, workers=args.workers, bar=_figure_bar(args))

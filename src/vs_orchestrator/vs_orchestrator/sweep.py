@@ -106,6 +106,12 @@ def run_job(job: Job) -> tuple[tuple[int, ...], list[dict]]:
     return job.indices, rows
 
 
+def run_tagged(tagged: tuple[int, Job]) -> tuple[int, tuple[int, ...], list[dict]]:
+    """``run_job`` of ``(k, job)``, answered with ``k`` (``run_sweeps``: which sweep the chunk is of)."""
+    k, job = tagged
+    return (k, *run_job(job))
+
+
 def default_chunk_size(n_episodes: int, workers: int) -> int:
     """Large chunks for batch efficiency, enough of them to keep every worker busy to the end. A chunk
     costs about its longest episode's steps times the engine's per-step overhead plus its episode-steps,
@@ -200,6 +206,10 @@ class Store:
         pq.write_table(table, tmp)
         os.replace(tmp, final)
 
+    def write_frame(self, rows: "pd.DataFrame") -> None:
+        """Rows already known (``RESULT_COLUMNS`` plus ``episode``) as one part, as ``write`` stores a chunk's."""
+        self.write([int(i) for i in rows["episode"]], rows.drop(columns="episode").to_dict("records"))
+
     def merge(self, n_episodes: int):
         """All rows in episode-list order; every index 0..n-1 exactly once, else ``RuntimeError``."""
         import pandas as pd
@@ -229,9 +239,9 @@ def _atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _serial(jobs: list[Job], workers: int) -> Iterator[tuple]:
+def _serial(jobs: list, workers: int, fn: Callable = run_job) -> Iterator[tuple]:
     for job in jobs:
-        yield run_job(job)
+        yield fn(job)
 
 
 def _worker_init() -> None:
@@ -271,8 +281,8 @@ def pool_map(fn: Callable, items: Sequence, workers: int, ordered: bool = False)
         pool.join()
 
 
-def _pool(jobs: list[Job], workers: int) -> Iterator[tuple]:
-    return pool_map(run_job, jobs, workers)
+def _pool(jobs: list, workers: int, fn: Callable = run_job) -> Iterator[tuple]:
+    return pool_map(fn, jobs, workers)
 
 
 SCHEDULER_TIMEOUT_S = 5.0
@@ -338,12 +348,12 @@ def check_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> None:
         raise ValueError(f"answers, but as {found or 'something else'}, not as a Dask scheduler")
 
 
-def _dask(address: str) -> Callable[[list[Job], int], Iterator[tuple]]:
-    def run(jobs: list[Job], workers: int) -> Iterator[tuple]:
+def _dask(address: str) -> Callable[..., Iterator[tuple]]:
+    def run(jobs: list, workers: int, fn: Callable = run_job) -> Iterator[tuple]:
         from distributed import Client, as_completed
 
         with Client(address, set_as_default=False) as client:
-            futures = client.map(run_job, jobs, pure=False)
+            futures = client.map(fn, jobs, pure=False)
             try:
                 for fut in as_completed(futures, loop=client.loop):
                     yield fut.result()
@@ -379,6 +389,139 @@ def progress_bar(total: int, initial: int, enabled: bool | None, desc: str):
                 dynamic_ncols=True, smoothing=0.1)
 
 
+@dataclasses.dataclass
+class _Pending:
+    """One sweep of ``run_sweeps``: its store opened, what it has stored, its chunks still to run."""
+
+    cfg: SweepConfig
+    out: Path
+    store: Store
+    n_episodes: int
+    done: int
+    size: int
+    jobs: list[Job]
+    n_run: int = 0
+    elapsed_s: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    """What ``run_sweeps`` runs into one store: ``run_sweep``'s arguments of that name. ``borrowed``: rows
+    (``RESULT_COLUMNS`` plus ``episode``, the index into ``episodes``) already known, e.g. the sweep's own
+    rows of an ablation's episodes the ablation does not change (``borrowable``): stored as they are, not run.
+    ``cost``: the estimated cost of a chunk's episodes (any unit): the chunks run most costly first."""
+
+    cfg: SweepConfig
+    out: Path | str
+    episodes: Sequence[Episode] | None = None
+    restart: bool = False
+    gains_path: str | None = None
+    borrowed: "pd.DataFrame | None" = None
+    cost: Callable[[Sequence[Episode]], float] | None = None
+    on_mismatch: str | None = None
+    """Logged when the store holds another sweep's parts, which are then discarded (``PlanMismatch`` without)."""
+
+
+def _open(spec: SweepSpec, workers: int, chunk_size: int | None, runner: Callable,
+          log: Callable[[str], None]) -> tuple[_Pending, list[Episode]]:
+    cfg, out = spec.cfg, Path(spec.out)
+    episodes = list(cfg.episodes() if spec.episodes is None else spec.episodes)
+    if not episodes:
+        raise ValueError("the sweep has no episodes")
+    gains_text = Path(spec.gains_path or gains_mod.default_gains_path()).read_text()
+    store = Store(out)
+    plan = {"fingerprint": fingerprint(cfg, episodes, gains_text, runner), "episodes": len(episodes),
+            "config": cfg.name, "engine": runner_name(runner)}
+    try:
+        store.open(plan, spec.restart)
+    except PlanMismatch:
+        if spec.on_mismatch is None:
+            raise
+        log(spec.on_mismatch)
+        store.open(plan, True)
+    done = store.done()
+    if spec.borrowed is not None and len(spec.borrowed):
+        new = spec.borrowed[~spec.borrowed["episode"].isin(done)]
+        if len(new):
+            store.write_frame(new)
+            done.update(int(i) for i in new["episode"])
+            log(f"{cfg.name}: {len(new)} episodes it does not change take the sweep's rows")
+    todo = [i for i in range(len(episodes)) if i not in done]
+    size = chunk_size or default_chunk_size(len(episodes), workers)
+    jobs = [Job(cfg, tuple(c), tuple(episodes[i] for i in c), spec.gains_path, runner)
+            for c in plan_chunks(episodes, todo, size)]
+    return _Pending(cfg, out, store, len(episodes), len(done), size, jobs), episodes
+
+
+def run_sweeps(
+    specs: Sequence[SweepSpec],
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    chunk_size: int | None = None,
+    progress: bool | None = None,
+    runner: Callable = batch.run_episodes,
+    log: Callable[[str], None] = print,
+    desc: str | None = None,
+) -> list[SweepRun]:
+    """``run_sweep`` of several sweeps, each into its own store, their chunks on one executor (one process
+    pool for all: no pool start-up per sweep, and no worker idle at a sweep's end while another's chunks
+    wait); the merged tables in ``specs`` order. With a ``cost`` the chunks run most costly first (which
+    chunk runs when changes no row: module docstring)."""
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    workers = int(workers or os.cpu_count() or 1)
+    pending = [_open(spec, workers, chunk_size, runner, log)[0] for spec in specs]
+    jobs = [(k, job) for k, p in enumerate(pending) for job in p.jobs]
+    costs = {id(job): specs[k].cost(job.episodes) for k, job in jobs if specs[k].cost is not None}
+    if costs:
+        jobs.sort(key=lambda kj: -costs.get(id(kj[1]), 0.0))  # stable: uncosted chunks keep their order
+    if scheduler and jobs:
+        executor, name = _dask(scheduler), f"dask {scheduler}"
+    elif workers == 1 or len(jobs) <= 1:
+        executor, name = _serial, "in-process"
+    else:
+        executor, name = _pool, f"process pool ({workers} workers)"
+    for p in pending:
+        if p.done:
+            log(f"resuming {p.out}: {p.done} of {p.n_episodes} episodes stored, {p.n_episodes - p.done} to run")
+        if p.jobs:
+            log(f"{p.cfg.name}: {sum(len(j.indices) for j in p.jobs)} episodes in {len(p.jobs)} chunks of "
+                f"<= {p.size} on {name}")
+    left = {k: len(p.jobs) for k, p in enumerate(pending)}
+    start = time.perf_counter()
+    bar = progress_bar(sum(p.n_episodes for p in pending), sum(p.done for p in pending), progress,
+                       desc or (pending[0].cfg.name if len(pending) == 1 else f"{len(pending)} sweeps"))
+
+    def finish(p: _Pending) -> None:
+        if p.n_run:
+            p.elapsed_s = time.perf_counter() - start
+            p.store.log_run({"episodes_run": p.n_run, "elapsed_s": round(p.elapsed_s, 3), "executor": name,
+                             "chunk_size": p.size, "finished": p.done + p.n_run == p.n_episodes,
+                             "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+
+    try:
+        with _sigterm_raises(), bar, contextlib.closing(executor(jobs, workers, run_tagged)) as results:
+            for k, indices, rows in results:
+                p = pending[k]
+                p.store.write(indices, rows)
+                p.n_run += len(indices)
+                bar.update(len(indices))
+                left[k] -= 1
+                if not left[k]:
+                    finish(p)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(sum(p.done + p.n_run for p in pending), sum(p.n_episodes for p in pending),
+                               pending[0].store.dir if len(pending) == 1 else Path(pending[0].out).parent) from None
+    finally:
+        for k, p in enumerate(pending):
+            if left[k]:
+                finish(p)
+    elapsed = time.perf_counter() - start
+    return [SweepRun(p.store.merge(p.n_episodes), p.n_run, p.done, p.elapsed_s if p.n_run else elapsed, name)
+            for p in pending]
+
+
 def run_sweep(
     cfg: SweepConfig,
     out: Path | str,
@@ -402,51 +545,9 @@ def run_sweep(
     runner: what runs a chunk, a top-level function with the signature of ``batch.run_episodes``
     (another engine plugs in here and keeps resume, progress and the results store).
     """
-    out = Path(out)
-    episodes = list(cfg.episodes() if episodes is None else episodes)
-    if not episodes:
-        raise ValueError("the sweep has no episodes")
-    if workers is not None and workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
-    workers = int(workers or os.cpu_count() or 1)
-    gains_text = Path(gains_path or gains_mod.default_gains_path()).read_text()
-    store = Store(out)
-    store.open({"fingerprint": fingerprint(cfg, episodes, gains_text, runner), "episodes": len(episodes),
-                "config": cfg.name, "engine": runner_name(runner)}, restart)
-    done = store.done()
-    todo = [i for i in range(len(episodes)) if i not in done]
-    size = chunk_size or default_chunk_size(len(episodes), workers)
-    jobs = [Job(cfg, tuple(c), tuple(episodes[i] for i in c), gains_path, runner)
-            for c in plan_chunks(episodes, todo, size)]
-    if scheduler and jobs:
-        executor, name = _dask(scheduler), f"dask {scheduler}"
-    elif workers == 1 or len(jobs) <= 1:
-        executor, name = _serial, "in-process"
-    else:
-        executor, name = _pool, f"process pool ({workers} workers)"
-    if done:
-        log(f"resuming {out}: {len(done)} of {len(episodes)} episodes stored, {len(todo)} to run")
-    if jobs:
-        log(f"{cfg.name}: {len(todo)} episodes in {len(jobs)} chunks of <= {size} on {name}")
-
-    start = time.perf_counter()
-    n_run = 0
-    bar = progress_bar(len(episodes), len(done), progress, cfg.name)
-    try:
-        with _sigterm_raises(), bar, contextlib.closing(executor(jobs, workers)) as results:
-            for indices, rows in results:
-                store.write(indices, rows)
-                n_run += len(indices)
-                bar.update(len(indices))
-    except KeyboardInterrupt:
-        raise SweepInterrupted(len(done) + n_run, len(episodes), store.dir) from None
-    finally:
-        elapsed = time.perf_counter() - start
-        if n_run:
-            store.log_run({"episodes_run": n_run, "elapsed_s": round(elapsed, 3), "executor": name,
-                           "chunk_size": size, "finished": len(done) + n_run == len(episodes),
-                           "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
-    return SweepRun(store.merge(len(episodes)), n_run, len(done), elapsed, name)
+    spec = SweepSpec(cfg, out, episodes, restart, gains_path)
+    return run_sweeps([spec], workers=workers, scheduler=scheduler, chunk_size=chunk_size, progress=progress,
+                      runner=runner, log=log)[0]
 
 
 def record_trajectories(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", gains_path: str | None = None) -> int:
@@ -496,40 +597,96 @@ def sweep_gains(cfg: SweepConfig, out: Path | str) -> str | None:
     return write_gains(out, cfg.gains, cfg.methods)
 
 
+EPISODE_KEYS = ("method", "task", "value", "noise_px", "depth_mode", "trial")
+"""The columns of a result row that name its episode (``config.Episode``'s fields)."""
+
+
+def unchanged_methods(cfg: SweepConfig, acfg: SweepConfig, own_gains: bool) -> tuple[str, ...]:
+    """The methods of the variant ``acfg`` of ``cfg`` whose every episode gives the row of the same episode of
+    ``cfg``: with the sweep's gains and nothing else changed but the trial count and the homography solution
+    rule, every method when the rule is the sweep's, else those whose laws decompose no homography
+    (``vs_core.control.make_law`` passes the rule only to a ``HomographyLaw``: IBVS and PC&SH)."""
+    from vs_core import control
+
+    if own_gains:
+        return ()
+    if dataclasses.replace(acfg, name=cfg.name, ablations=cfg.ablations, trials=cfg.trials,
+                           decomposition=cfg.decomposition, compose=cfg.compose) != cfg:
+        return ()
+    if acfg.decomposition == cfg.decomposition:
+        return tuple(acfg.methods)
+    return tuple(m for m in acfg.methods
+                 if m in control.LAWS and not issubclass(control.LAWS[m], control.HomographyLaw))
+
+
+def borrowed_rows(results: "pd.DataFrame", episodes: Sequence[Episode], methods: Sequence[str]) -> "pd.DataFrame":
+    """The rows of ``results`` of those ``episodes`` of ``methods`` it holds, with ``episode``, the index into
+    ``episodes`` (``SweepSpec.borrowed``)."""
+    import pandas as pd
+
+    wanted = pd.DataFrame([(*dataclasses.astuple(e), i) for i, e in enumerate(episodes) if e.method in methods],
+                          columns=[*EPISODE_KEYS, "episode"])
+    if wanted.empty:
+        return wanted
+    rows = results[list(RESULT_COLUMNS)].merge(wanted, on=list(EPISODE_KEYS), how="inner", validate="one_to_one")
+    return rows.sort_values("episode", kind="stable").reset_index(drop=True)
+
+
+def chunk_cost(results: "pd.DataFrame", max_iterations: int) -> Callable[[Sequence[Episode]], float]:
+    """An estimate of a chunk's cost for ``SweepSpec.cost``: the mean iterations of its episodes' (method, depth
+    mode, noise) in ``results`` (``max_iterations`` where it has none), summed."""
+    means = results.groupby(["method", "depth_mode", "noise_px"], sort=False)["iterations"].mean().to_dict()
+
+    def cost(episodes: Sequence[Episode]) -> float:
+        return float(sum(means.get((e.method, e.depth_mode, e.noise_px), max_iterations) for e in episodes))
+    return cost
+
+
 def run_ablations(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", *, workers: int | None = None,
                   scheduler: str | None = None, progress: bool | None = None, gains_path: str | None = None,
-                  restart: bool = False, log: Callable[[str], None] = print) -> list[tuple[str, str]]:
+                  restart: bool = False, log: Callable[[str], None] = print, cells: "pd.DataFrame | None" = None,
+                  borrow: bool = True) -> list[tuple[str, str]]:
     """Run (or resume) every ablation of ``cfg`` into ``out/ablations/<name>/``, a results directory of its
     own (tables, ``config.yaml``, ``ablation.json``), on the (method, task) cells of the claims that do
     not fully reproduce on ``results`` (``vs_report.claims.failing_cells``), all their noise levels and
     depth modes; returns those cells. With none, stored ablations are removed. An ablation that changes the
     platform (``Ablation.whole_grid``) runs on the whole grid instead, whatever the claims. An ablation runs
     with the sweep's gains (``gains_path``, as ``sweep_gains`` returned it) unless it sets its own;
-    ``restart`` discards what the ablations stored, as ``run_sweep``'s does for the sweep."""
+    ``restart`` discards what the ablations stored, as ``run_sweep``'s does for the sweep.
+
+    All ablations' chunks run on one executor (``run_sweeps``), the costliest first (``chunk_cost``). The
+    episodes an ablation does not change (``unchanged_methods``) take the sweep's rows of ``results`` instead
+    of running again (``borrow``: ``results`` came from the batch engine, which the ablations run on).
+    cells: ``tables.cell_table(results)`` when the caller has it."""
     from vs_report import claims, tables
 
-    pairs = claims.failing_cells(claims.evaluate(tables.cell_table(results)), cfg.methods, cfg.tasks)
+    cells_table = tables.cell_table(results) if cells is None else cells
+    pairs = claims.failing_cells(claims.evaluate(cells_table), cfg.methods, cfg.tasks)
     grid = [(m, t) for m in cfg.methods for t in cfg.tasks]
+    cost = chunk_cost(results, cfg.max_iterations)
+    specs, written = [], []
     for a in cfg.ablations:
         where = Path(out) / stored.ABLATIONS / a.name
-        cells = grid if a.whole_grid else pairs
-        if not cells:
+        ab_cells = grid if a.whole_grid else pairs
+        if not ab_cells:
             shutil.rmtree(where, ignore_errors=True)
             continue
         acfg = cfg.ablation(a.name)
-        episodes = [e for e in acfg.episodes() if (e.method, e.task) in cells]
+        episodes = [e for e in acfg.episodes() if (e.method, e.task) in ab_cells]
         where.mkdir(parents=True, exist_ok=True)
         own = (write_gains(where, a.gains, acfg.methods, Path(out) / "gains.yaml") if a.gains is not None
                else gains_path)
-        kw = dict(episodes=episodes, workers=workers, scheduler=scheduler, progress=progress, gains_path=own, log=log)
-        try:
-            run = run_sweep(acfg, where, restart=restart, **kw)
-        except PlanMismatch:
-            log(f"{where}: the {'grid' if a.whole_grid else 'failing claims'} changed; running this ablation afresh")
-            run = run_sweep(acfg, where, restart=True, **kw)
+        same = unchanged_methods(cfg, acfg, a.gains is not None) if borrow else ()
+        specs.append(SweepSpec(acfg, where, episodes, restart, own, borrowed_rows(results, episodes, same) if same
+                               else None, cost,
+                               f"{where}: the {'grid' if a.whole_grid else 'failing claims'} changed; "
+                               "running this ablation afresh"))
+        written.append((a, acfg, where, ab_cells, len(episodes)))
+    runs = run_sweeps(specs, workers=workers, scheduler=scheduler, progress=progress, log=log,
+                      desc="ablations") if specs else []
+    for (a, acfg, where, ab_cells, n), run in zip(written, runs):
         tables.write_results(where, run.results)
         (where / stored.CONFIG).write_text(yaml.safe_dump(acfg.to_dict(), sort_keys=False))
         stored.AblationInfo(a.name, a.describe(cfg.scene), a.change(cfg.scene) or a.describe(cfg.scene),
-                            tuple(cells), len(episodes),
-                            acfg.platform.kind if a.whole_grid else None).write(where)
+                            tuple(ab_cells), n, acfg.platform.kind if a.whole_grid else None).write(where)
     return pairs
