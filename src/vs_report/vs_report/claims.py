@@ -137,6 +137,7 @@ class Data:
         if missing:
             raise ValueError(f"not a cell table: no column(s) {', '.join(missing)}")
         self.cells = cells
+        self._surfaces: dict[tuple, pd.DataFrame] = {}
 
     def surface(self, method: str, task: str, metric: str, depth: str = "true", stat: str = "mean") -> pd.DataFrame:
         """Cell statistic, index task value (ascending), columns noise level [px]."""
@@ -144,10 +145,13 @@ class Data:
         col = metric if metric.startswith("rate_") or metric == "count" else f"{metric}_{stat}"
         if col not in c.columns:
             raise MissingMetric(f"the cell table has no column {col!r} (metric {metric!r})")
-        sel = c[(c["method"] == method) & (c["task"] == task) & (c["depth_mode"] == depth)]
-        if sel.empty:
-            raise Missing(f"no {method} {task} results with {depth} depth")
-        return sel.pivot(index="value", columns="noise_px", values=col).sort_index().sort_index(axis=1)
+        key = (method, task, depth, col)
+        if key not in self._surfaces:  # the claims read the same surfaces many times: built once, copies handed out
+            sel = c[(c["method"] == method) & (c["task"] == task) & (c["depth_mode"] == depth)]
+            if sel.empty:
+                raise Missing(f"no {method} {task} results with {depth} depth")
+            self._surfaces[key] = sel.pivot(index="value", columns="noise_px", values=col).sort_index().sort_index(axis=1)
+        return self._surfaces[key].copy()
 
     def curve(self, method: str, task: str, metric: str, depth: str = "true", noise: float = 0.0) -> pd.Series:
         s = self.surface(method, task, metric, depth)

@@ -126,8 +126,11 @@ def choice_table(results: pd.DataFrame, task: str, depth_mode: str = "true",
     body, previous = [], {}
     for value in sorted(set(rows["value"].astype(float))):
         line = [f"{value:g}"]
+        # rank's own selection of the value, once per value rather than once per cell (the same rows)
+        at_value = rows[(rows["value"] - value).abs() <= 1e-9]
         for n in noises:
-            best = rank(rows, task, value, n, depth_mode, platform).rows[0]
+            at_cell = at_value[(at_value["noise_px"] - n).abs() <= 1e-9]
+            best = rank(at_cell if len(at_cell) else at_value, task, value, n, depth_mode, platform).rows[0]
             name = best["method"] + (" (adaptive)" if best.get("gain_schedule") == "adaptive" else "")
             mark = " (changes)" if n in previous and previous[n] != name else ""
             previous[n] = name

@@ -566,10 +566,12 @@ def _choice_blocks(results: pd.DataFrame) -> list:  # results: tables.read_by_pl
                    "\"(changes)\" marks a value where the choice differs from the value above. "
                    "`vs-orchestrate recommend --task T --value V --noise N --depth D --results DIR` ranks every "
                    "method of one cell.")]
-    platforms = sorted(set(recommend.platform_of(results)))
+    platforms = sorted(set(recommend.platform_of(results).unique()))
+    stored_tasks = set(results["task"].unique())
+    depths = {t: sorted(set(results.loc[results["task"] == t, "depth_mode"].unique())) for t in TASKS if t in stored_tasks}
     for platform in platforms:
-        for task in [t for t in TASKS if t in set(results["task"])]:
-            for depth in sorted(set(results.loc[results["task"] == task, "depth_mode"])):
+        for task in depths:
+            for depth in depths[task]:
                 header, rows = recommend.choice_table(results, task, depth, platform)
                 if rows:
                     where = f" on the {platform} platform" if len(platforms) > 1 else ""
