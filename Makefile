@@ -39,7 +39,7 @@ test: setup
 	$(ENV) && python -m pytest -q tests $(PYTEST_ARGS)
 
 test-fast: setup
-	$(ENV) && python -m pytest -q -m unit tests $(PYTEST_ARGS)
+	$(ENV) && python -m pytest -q -m unit -n 2 tests $(PYTEST_ARGS)
 
 bench: setup
 	@$(ENV) && shopt -s nullglob && files=(benchmarks/*.py) && \

@@ -39,10 +39,24 @@ def pytest_ignore_collect(collection_path, config):
 
 
 def pytest_sessionfinish(session, exitstatus):
-    """The unit tier never loads rclpy: a run of ``-m unit`` that imported it fails."""
-    if session.config.option.markexpr == 'unit' and 'rclpy' in sys.modules and exitstatus == 0:
+    """The unit tier never loads rclpy: a run of ``-m unit`` that imported it fails (with ``-n``, a worker
+    that imported it tells the controlling process, which fails the run)."""
+    config = session.config
+    if config.option.markexpr != 'unit':
+        return
+    worker = getattr(config, 'workeroutput', None)
+    if worker is not None:
+        worker['imported_rclpy'] = 'rclpy' in sys.modules
+    elif ('rclpy' in sys.modules or getattr(config, '_workers_imported_rclpy', False)) and exitstatus == 0:
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
         print('\nthe unit tier imported rclpy: move the test that needs it to the node tier', file=sys.stderr)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """pytest-xdist: a worker of ``-m unit -n N`` is done; remember whether it imported rclpy."""
+    if getattr(node, 'workeroutput', {}).get('imported_rclpy'):
+        node.config._workers_imported_rclpy = True
 
 
 @pytest.fixture
