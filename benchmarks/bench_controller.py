@@ -11,6 +11,10 @@ message steps the law). The node adds decoding and publishing to this (bench_gra
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # vs_controllers may load rclpy
+
 import argparse
 import math
 import time
