@@ -1,5 +1,5 @@
-"""The scene markers as the simulator encodes them: the scene encoder's frustum and bytes are
-frustum_points' and encode_scene's and decode to the scene, and marker arrays built from cached marker
+"""The scene markers as the simulator encodes them: the scene encoder's frustum is frustum_points' and its
+bytes decode to rclpy's MarkerArray of the scene, and marker arrays built from cached marker
 bytes (wire._marker_parts) decode to rclpy's messages at every alignment.
 """
 from __future__ import annotations
@@ -14,12 +14,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 from vs_core.geometry import make_pose, so3_exp
 from vs_core.scene import Scene
 from vs_graph import wire
-from vs_sim.scene_markers import CameraPath, SceneEncoder, encode_scene, frustum_points
+from vs_sim import scene_markers as sm
+from vs_sim.scene_markers import CameraPath, SceneEncoder, frustum_points
 
 pytestmark = pytest.mark.node
 
 
-def test_scene_encoder_gives_frustum_points_and_encode_scenes_bytes():
+def test_scene_encoder_gives_frustum_points_and_the_scenes_marker_array():
     rng = np.random.default_rng(8)
     scene = Scene(focal_px=800.0, target_size_m=0.2, goal_depth_m=2.0)
     encoder, path = SceneEncoder(scene, "world"), CameraPath()
@@ -29,8 +30,18 @@ def test_scene_encoder_gives_frustum_points_and_encode_scenes_bytes():
         assert np.array_equal(encoder.frustum(T), frustum_points(scene, T))
         arm = rng.normal(size=(7, 3)) if k % 2 else None
         data = encoder.encode(k * 1000, T, path, arm, first=k == 0)
-        assert data == encode_scene(k * 1000, "world", scene, T, path, arm, first=k == 0)
         msg = deserialize_message(data, MarkerArray)
+        lines = [wire.Lines("target", 0, wire.LINE_STRIP, sm.LINE_WIDTH_M, sm.TARGET_RGBA, sm.target_outline(scene)),
+                 wire.Lines("frustum", 0, wire.LINE_LIST, sm.LINE_WIDTH_M, sm.FRUSTUM_RGBA, frustum_points(scene, T)),
+                 wire.Lines("path", 0, wire.LINE_STRIP, sm.LINE_WIDTH_M, sm.PATH_RGBA, path.points())]
+        if arm is not None:
+            lines.append(wire.Lines("arm", 0, wire.LINE_STRIP, sm.ARM_WIDTH_M, sm.ARM_RGBA, arm))
+        expected = [_rclpy_marker(k * 1000, "world", line) for line in lines]
+        if k == 0:
+            clear = Marker(action=wire.DELETE_ALL)
+            clear.header = expected[0].header
+            expected.insert(0, clear)
+        assert msg == MarkerArray(markers=expected)
         assert [m.ns for m in msg.markers] == ["", "target", "frustum", "path"][k != 0:] + ["arm"] * (arm is not None)
         frustum = next(m for m in msg.markers if m.ns == "frustum")
         assert np.array_equal([[p.x, p.y, p.z] for p in frustum.points], frustum_points(scene, T))
@@ -41,7 +52,7 @@ def _rclpy_marker(stamp: int, frame: str, line: wire.Lines) -> Marker:
     m.header.stamp, m.header.frame_id = Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame
     m.pose.orientation.w = 1.0
     m.scale.x = line.width
-    m.color.r, m.color.g, m.color.b, m.color.a = line.rgba
+    m.color.r, m.color.g, m.color.b, m.color.a = (float(np.float32(c)) for c in line.rgba)  # as a Marker stores them
     m.points = [Point(x=x, y=y, z=z) for x, y, z in np.asarray(line.points, float).reshape(-1, 3).tolist()]
     return m
 

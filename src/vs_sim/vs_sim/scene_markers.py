@@ -78,7 +78,7 @@ class CameraPath:
 
 
 class SceneEncoder:
-    """``encode_scene`` for one scene and frame, with what does not move computed once: the target's
+    """The scene markers of one scene and frame, with what does not move computed once: the target's
     outline and the frustum's corners in the camera frame."""
 
     def __init__(self, scene: Scene, frame_id: str):
@@ -96,7 +96,9 @@ class SceneEncoder:
 
     def encode(self, stamp: int, T_wc: np.ndarray, path: CameraPath, arm_points: np.ndarray | None = None,
                first: bool = False) -> bytes:
-        """``encode_scene``'s bytes."""
+        """The MarkerArray (CDR bytes) of a measurement: namespaces ``target``, ``frustum``, ``path`` and, on
+        the arm, ``arm`` (the line through the joint origins to the camera, ``arm_points`` (L, 3) [m] in the
+        goal frame); ``first``: measurement 0, preceded by a DELETEALL (no marker of the last episode stays)."""
         lines = [self._target,
                  wire.Lines("frustum", 0, wire.LINE_LIST, LINE_WIDTH_M, FRUSTUM_RGBA, self.frustum(T_wc)),
                  wire.Lines("path", 0, wire.LINE_STRIP, LINE_WIDTH_M, PATH_RGBA, path.points())]
@@ -104,11 +106,3 @@ class SceneEncoder:
             lines.append(wire.Lines("arm", 0, wire.LINE_STRIP, ARM_WIDTH_M, ARM_RGBA, arm_points))
         return wire.encode_marker_array(stamp, self.frame_id, lines, delete_all_first=first)
 
-
-def encode_scene(stamp: int, frame_id: str, scene: Scene, T_wc: np.ndarray, path: CameraPath,
-                 arm_points: np.ndarray | None = None, first: bool = False) -> bytes:
-    """The MarkerArray (CDR bytes) of a measurement: namespaces ``target``, ``frustum``, ``path`` and, on the
-    arm, ``arm`` (the line through the joint origins to the camera, ``arm_points`` (L, 3) [m] in the goal
-    frame); ``first``: measurement 0, preceded by a DELETEALL (no marker of the last episode stays).
-    A node encodes with one ``SceneEncoder``, which gives the same bytes."""
-    return SceneEncoder(scene, frame_id).encode(stamp, T_wc, path, arm_points, first)
