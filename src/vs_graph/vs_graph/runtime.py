@@ -30,12 +30,14 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
+from vs_graph.intra_process import IntraProcess
 from vs_graph.params import ParameterError
 
 DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 PARENT_PID_ENV = "VS_PARENT_PID"
 PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 EXECUTOR_ENV = "VS_EXECUTOR"
+INTRA_PROCESS_ENV = "VS_INTRA_PROCESS"
 SPIN_TIMEOUT_S = 0.1
 PARENT_CHECK_PERIOD_S = 0.5
 
@@ -211,11 +213,16 @@ def run_nodes(factories: Sequence[Callable[[Context], object]], args: list[str] 
         executor = make_executor(context)
         for node in nodes:
             executor.add_node(node)
+        intra = None
+        if len(nodes) > 1 and os.environ.get(INTRA_PROCESS_ENV, "1") != "0":
+            intra = IntraProcess.install(nodes, executor)
         watch = ParentWatch.from_env()
         profile = _profiler(name)
-        never = Future()  # the executor's own loop runs the callbacks; this one checks the stop conditions
-        while not stop and context.ok() and not watch.gone():
-            executor.spin_until_future_complete(never, timeout_sec=SPIN_TIMEOUT_S)
+        failed = Future() if intra is None else intra.failed  # else never done: the executor's own loop runs
+        while not stop and context.ok() and not watch.gone():  # the callbacks; this one checks the stop conditions
+            executor.spin_until_future_complete(failed, timeout_sec=SPIN_TIMEOUT_S)
+            if intra is not None and intra.error is not None:
+                raise intra.error
         if profile is not None:
             profile()
     except (ArgumentError, ParameterError) as exc:
