@@ -186,3 +186,26 @@ def test_an_exception_in_a_local_callback_reaches_the_spin_loop_not_the_executor
         executor.shutdown(timeout_sec=1.0)
         a.destroy_node()
         b.destroy_node()
+
+
+@pytest.mark.parametrize("executor_kind", ["events", "single"])
+def test_a_chain_of_local_messages_that_never_ends_leaves_timers_their_turn(ros_domain_id, executor_kind):
+    with private_context(ros_domain_id) as context:
+        a, b = rclpy.create_node("a", context=context), rclpy.create_node("b", context=context)
+        ping, pong = a.create_publisher(String, "ping", RELIABLE), b.create_publisher(String, "pong", RELIABLE)
+        bounces, ticks = [], []
+        b.create_subscription(String, "ping", lambda data: pong.publish(data), RELIABLE, raw=True)
+        a.create_subscription(String, "pong", lambda data: (bounces.append(1), ping.publish(data)), RELIABLE, raw=True)
+        a.create_timer(0.05, lambda: ticks.append(len(bounces)))
+        executor = make_executor(context, executor_kind)
+        for node in (a, b):
+            executor.add_node(node)
+        intra = IntraProcess.install([a, b], executor)
+        until(executor, lambda: ping.get_subscription_count() == 1 and pong.get_subscription_count() == 1, "matching")
+        ping.publish(text(0))
+        until(executor, lambda: len(ticks) >= 3, "three timer ticks")
+        assert ticks[0] > 0 and ticks[-1] > ticks[0]  # the chain ran between the ticks, in-process
+        assert intra.delivered >= len(bounces) * 2 - 1
+        executor.shutdown(timeout_sec=1.0)
+        a.destroy_node()
+        b.destroy_node()

@@ -14,9 +14,9 @@ topics, whose late joiners DDS serves from its history) always use DDS.
 
 The queued messages are delivered by the executor's own loop: the first message queued posts a task
 (``executor.create_task``; the EventsExecutor of these wheels supports no guard condition) that delivers
-the messages queued so far, in the order they were published (the order the EventsExecutor would take
-them), at most a subscription's keep-last depth of them; messages published by those callbacks wait for
-the next task, so timers and DDS events interleave with a lockstep chain that never ends. A raw
+them in the order they were published (the order the EventsExecutor would take them), at most a
+subscription's keep-last depth of them, and those their callbacks publish, up to MESSAGES_PER_TASK: then
+the next task, so that timers and DDS events interleave with a lockstep chain that never ends. A raw
 subscription gets the serialized bytes (the CDR bytes DDS would hand it); any other gets a message
 deserialized from them, its own copy. An exception in a subscriber's callback must not leave a task (the
 EventsExecutor crashes the process on one): it is kept in ``error``, ``failed`` is done, and the spin loop
@@ -35,6 +35,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSCompatibility, qos_che
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.subscription import Subscription
 from rclpy.task import Future
+
+
+MESSAGES_PER_TASK = 64
+"""Messages one delivery task takes at most (a lockstep step of a composed worker is eight) before the
+executor's timers and DDS events get their turn."""
 
 
 class _Route:
@@ -111,14 +116,16 @@ class IntraProcess:
         return publish
 
     def _deliver(self) -> None:
-        """The task: the messages queued before it ran, in order."""
-        self._scheduled = False
+        """The task: queued messages in order, also those their callbacks publish, up to
+        MESSAGES_PER_TASK; then the executor's other events get their turn."""
         pending = self._pending
         if self.error is not None:
             pending.clear()
             return
         try:
-            for _ in range(len(pending)):
+            for _ in range(MESSAGES_PER_TASK):
+                if not pending:
+                    break
                 route = pending.popleft()
                 if route.queue:  # else dropped by the subscription's keep-last depth
                     self.delivered += 1
@@ -127,3 +134,8 @@ class IntraProcess:
             exc.add_note(f"in the callback of {route.subscription.topic_name} (intra-process delivery)")
             self.error = exc
             self.failed.set_result(None)
+            return
+        if pending:
+            self._executor.create_task(self._deliver)
+        else:
+            self._scheduled = False
