@@ -9,7 +9,8 @@
    over that time / STEPS (the orchestrator, which only waits for the result, not counted).
    workers: the first method in both modes with one and two workers (two graph engine runs at once,
    each with one worker, as `--workers 2` runs them: total steps/s = the sum of their timed episodes'
-   rates; "overlap" is how much of the two timed episodes ran together), and composed on
+   rates; "overlap" is how much of the two timed episodes ran together), composed with its nodes' messages
+   through DDS (VS_INTRA_PROCESS=0: no vs_graph.intra_process delivery), and composed on
    SingleThreadedExecutor (VS_EXECUTOR=single) instead of the EventsExecutor.
 2. loop: sim_node (lockstep, not waiting for a metrics node) and a controller node in two processes:
    the control loop alone; steps/s between measurements 10 and STEPS.
@@ -450,7 +451,7 @@ def main() -> None:
     load = os.getloadavg()
     print(f"{os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; task {TASK[0]} {TASK[1]:g}, "
           f"noise {NOISE_PX} px, {steps} lockstep steps per episode, latency at {RATE_HZ:g} Hz for {seconds:g} s")
-    from vs_graph.runtime import EXECUTOR_ENV
+    from vs_graph.runtime import EXECUTOR_ENV, INTRA_PROCESS_ENV
 
     rounds = 2000 if args.quick else 10000
     rate, cpu = floor(rounds)
@@ -462,15 +463,17 @@ def main() -> None:
         workdir = Path(tmp)
         method = args.methods[0]
         print(f"\n{method}, bags on: {'mode':<36} {'workers':>7} {'steps/s':>8} {'CPU ms/step':>11} {'overlap':>7}")
-        modes = [("process per node", False, 1, "events"), ("composed", True, 1, "events"),
-                 ("composed, SingleThreadedExecutor", True, 1, "single"), ("process per node", False, 2, "events"),
-                 ("composed", True, 2, "events")]
-        for name, compose, workers, executor in modes:
-            os.environ[EXECUTOR_ENV] = executor
+        modes = [("process per node", False, 1, "events", "1"), ("composed", True, 1, "events", "1"),
+                 ("composed, DDS between its nodes", True, 1, "events", "0"),
+                 ("composed, SingleThreadedExecutor", True, 1, "single", "1"),
+                 ("process per node", False, 2, "events", "1"), ("composed", True, 2, "events", "1")]
+        for name, compose, workers, executor, intra in modes:
+            os.environ[EXECUTOR_ENV], os.environ[INTRA_PROCESS_ENV] = executor, intra
             try:
                 total, cpu_ms, overlap = graph_rate(method, steps, True, workdir, compose, workers)
             finally:
                 os.environ.pop(EXECUTOR_ENV)
+                os.environ.pop(INTRA_PROCESS_ENV)
             print(f"{'':<18}{name:<36} {workers:>7} {total:>8,.0f} {cpu_ms:>11.3f} {overlap:>7.2f}", flush=True)
         print(f"\n{'method':<6} {'graph steps/s':>13} {'  no bags':>9} {'composed':>9} {'loop steps/s':>12} "
               f"{'latency ms':>10} {'p99 ms':>7} {'samples':>7} {'law ms':>7}")
