@@ -1,8 +1,9 @@
 """Intra-process delivery between the nodes of one process (vs_graph.intra_process, a composed worker's):
 local subscribers get every message once, in publish order, the bytes DDS would give them; a subscriber
-in another participant puts the topic back on DDS for everyone while it is matched; keep-last depth, latched
-topics, incompatible QoS and MessageInfo callbacks behave as through DDS; a callback's exception reaches the
-spin loop instead of the executor.
+in another participant puts the topic back on DDS for everyone while it is matched; keep-last depth,
+incompatible QoS and MessageInfo callbacks behave as through DDS; a callback's exception reaches the
+spin loop instead of the executor; a latched topic goes in-process and a late joiner elsewhere still gets its
+last messages, the locals no copy.
 
 Each test: private rclpy contexts on the test's ROS_DOMAIN_ID, the executor stepped with spin_once.
 """
@@ -135,14 +136,10 @@ def test_keep_last_depth_drops_the_oldest_as_dds_would(ros_domain_id):
             p.close()
 
 
-def test_latched_incompatible_and_message_info_routes_stay_on_dds(ros_domain_id):
+def test_incompatible_and_message_info_routes_stay_on_dds(ros_domain_id):
     with private_context(ros_domain_id) as context:
         a, b = rclpy.create_node("a", context=context), rclpy.create_node("b", context=context)
-        latched_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
         best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-        latched = a.create_publisher(String, "latched", latched_qos)
-        b.create_subscription(String, "latched", lambda m: None, latched_qos)
         loose = a.create_publisher(String, "loose", best_effort)
         b.create_subscription(String, "loose", lambda m: None, RELIABLE)  # a reliable reader never matches it
         with_info = a.create_publisher(String, "with_info", RELIABLE)
@@ -151,7 +148,7 @@ def test_latched_incompatible_and_message_info_routes_stay_on_dds(ros_domain_id)
         b.create_subscription(String, "routed", lambda m: None, RELIABLE)
         executor = make_executor(context, "single")
         IntraProcess.install([a, b], executor)
-        assert [("publish" in p.__dict__) for p in (latched, loose, with_info, routed)] == [False, False, False, True]
+        assert [("publish" in p.__dict__) for p in (loose, with_info, routed)] == [False, False, True]
         executor.shutdown(timeout_sec=1.0)
         a.destroy_node()
         b.destroy_node()
@@ -209,3 +206,38 @@ def test_a_chain_of_local_messages_that_never_ends_leaves_timers_their_turn(ros_
         executor.shutdown(timeout_sec=1.0)
         a.destroy_node()
         b.destroy_node()
+
+
+def test_a_latched_topic_goes_in_process_and_a_late_joiner_elsewhere_still_gets_its_last_messages(ros_domain_id):
+    latched_qos = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    with private_context(ros_domain_id) as context, private_context(ros_domain_id) as other:
+        p = Pair(context, "events", sub_qos=latched_qos, pub_qos=latched_qos)
+        try:
+            sent = [text(i) for i in range(4)]
+            for i, data in enumerate(sent[:3]):
+                p.pub.publish(data)
+                until(p.executor, lambda: len(p.raw) == i + 1 and len(p.typed) == i + 1, "a message in-process")
+            assert p.intra.delivered == 6
+            outside = rclpy.create_node("outside", context=other)  # joins late: the publisher is idle
+            got = []
+            outside.create_subscription(String, "chatter", got.append, latched_qos, raw=True)
+            their = make_executor(other, "single")
+            their.add_node(outside)
+            deadline = time.monotonic() + DEADLINE_S
+            while len(got) < 2 and time.monotonic() < deadline:  # the catch-up timer gives it the last two
+                p.executor.spin_once(timeout_sec=0.01)
+                their.spin_once(timeout_sec=0.01)
+            assert got == sent[1:3]
+            p.pub.publish(sent[3])  # through DDS now, to everyone once
+            deadline = time.monotonic() + DEADLINE_S
+            while (len(got) < 3 or len(p.raw) < 4 or len(p.typed) < 4) and time.monotonic() < deadline:
+                p.executor.spin_once(timeout_sec=0.01)
+                their.spin_once(timeout_sec=0.01)
+            spin_for(p.executor, 0.3)
+            assert got == sent[1:] and p.raw == sent  # the locals skipped the echoes of what they had
+            assert [m.data for m in p.typed] == [f"message {i}" for i in range(4)]
+            assert p.intra.delivered == 6
+            their.shutdown(timeout_sec=1.0)
+            outside.destroy_node()
+        finally:
+            p.close()
