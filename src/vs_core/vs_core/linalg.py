@@ -11,6 +11,7 @@ batch of one equals its row of a batch of many, bit for bit.
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 
@@ -88,6 +89,8 @@ def _pseudo_inverse_where(where, A, b, batch, rcond, x, ok):
 def _normal_equations(xp, A: list, b: list) -> tuple[list, object]:
     """The fast path on trees (vs_core.backends): A as m rows of n, b as k right-hand sides of m ->
     (x as k solutions of n, fast); where not ``fast`` the caller takes the SVD path."""
+    if type(xp) is backends.Floats and len(A[0]) <= _UNROLLED_MAX_N:
+        return _normal_equations_on_floats(A, b)
     cols = [list(c) for c in zip(*A)]
     n = len(cols)
     M = [[_dot(cols[i], cols[j]) if j <= i else None for j in range(n)] for i in range(n)]
@@ -103,6 +106,89 @@ def _normal_equations(xp, A: list, b: list) -> tuple[list, object]:
     fast = fast & xp.all_finite(v for solution in x for v in solution)
     zero = [0.0] * n
     return [xp.where(fast, solution, zero) for solution in x], fast
+
+
+_UNROLLED_MAX_N = 8
+"""Largest n whose fast path on floats runs as generated straight-line code (its size grows as n^3)."""
+
+
+def _normal_equations_on_floats(A: list, b: list) -> tuple[list, bool]:
+    """``_normal_equations`` for one episode on Python floats, its every operation in the same order:
+    the dot products as numpy's elementwise products summed by ``np.add.accumulate`` along m (sequential,
+    as ``_dot``), the rest by ``_unrolled_fast_path``."""
+    n, k = len(A[0]), len(b)
+    first, second = _dot_pairs(n, k)
+    rows = np.array([*zip(*A), *b])  # the n columns of A, then the k right-hand sides: (n + k, m)
+    products = rows[first] * rows[second]
+    x = _unrolled_fast_path(n, k)(np.add.accumulate(products, axis=1)[:, -1].tolist())
+    if x is None:
+        return [[0.0] * n for _ in range(k)], False
+    return x, True
+
+
+@functools.cache
+def _dot_pairs(n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row pairs of ``_normal_equations_on_floats``'s (n + k, m) rows whose dot products it needs: the
+    lower triangle of A^T A row by row (i, j <= i), then A^T b right-hand side by right-hand side."""
+    pairs = [(i, j) for i in range(n) for j in range(i + 1)] + [(i, n + r) for r in range(k) for i in range(n)]
+    first, second = (np.array(p) for p in zip(*pairs))
+    return first, second
+
+
+@functools.cache
+def _unrolled_fast_path(n: int, k: int):
+    """The fast path after the dot products, for n unknowns and k right-hand sides, as one generated
+    function of straight-line float arithmetic (no loops, no list indexing): ``solve(s)`` with s the
+    n(n+1)/2 entries of the lower triangle of A^T A (row by row) and the k n entries of A^T b returns
+    x as k solutions of n, or None where ``_normal_equations`` clears ``fast``. Each expression is
+    written as the loops of ``_cholesky``, ``_trace_of_inverse`` and ``_substitute`` compute it
+    (Python evaluates ``a - b * c - d * e`` as ``(a - b * c) - d * e``), so its value is theirs bit
+    for bit; a pivot or bound that fails returns at once."""
+    def terms(head, products, op):
+        return head + "".join(f" {op} {p}" for p in products)
+
+    m = [f"m{i}_{j}" for i in range(n) for j in range(i + 1)]
+    y = [f"y{r}_{i}" for r in range(k) for i in range(n)]
+    diagonal = [f"m{i}_{i}" for i in range(n)]
+    code = [
+        "def solve(s):",
+        f"    {', '.join(m + y)}, = s",
+        f"    if not (all(map(isfinite, ({', '.join(diagonal)},))) and all(map(isfinite, ({', '.join(y)},)))):",
+        "        return None",
+        f"    scale = max(({', '.join(diagonal)},))",
+        "    if not scale > NORMAL_SCALE:",
+        "        return None",
+        "    floor = PIVOT_FLOOR * scale",
+    ]
+    for j in range(n):  # _cholesky
+        code += [f"    d = {terms(f'm{j}_{j}', [f'l{j}_{q} * l{j}_{q}' for q in range(j)], '-')}",
+                 "    if not d > floor:",
+                 "        return None",
+                 f"    l{j}_{j} = sqrt(d)"]
+        code += [f"    l{i}_{j} = ({terms(f'm{i}_{j}', [f'l{i}_{q} * l{j}_{q}' for q in range(j)], '-')}) / l{j}_{j}"
+                 for i in range(j + 1, n)]
+    for j in range(n):  # _trace_of_inverse: W = L^-1 column by column
+        code.append(f"    w{j}_{j} = 1.0 / l{j}_{j}")
+        code += [f"    w{i}_{j} = -({terms(f'l{i}_{j} * w{j}_{j}', [f'l{i}_{q} * w{q}_{j}' for q in range(j + 1, i)], '+')})"
+                 f" / l{i}_{i}" for i in range(j + 1, n)]
+    squares = [f"w{i}_{j} * w{i}_{j}" for j in range(n) for i in range(j, n)]
+    code += [f"    trace = {terms(squares[0], squares[1:], '+')}",
+             f"    if not ({terms(diagonal[0], diagonal[1:], '+')}) * trace < CONDITION_LIMIT:",
+             "        return None"]
+    for r in range(k):  # _substitute
+        code += [f"    z{r}_{i} = ({terms(f'y{r}_{i}', [f'l{i}_{q} * z{r}_{q}' for q in range(i)], '-')}) / l{i}_{i}"
+                 for i in range(n)]
+        code += [f"    x{r}_{i} = ({terms(f'z{r}_{i}', [f'l{q}_{i} * x{r}_{q}' for q in range(i + 1, n)], '-')}) / l{i}_{i}"
+                 for i in reversed(range(n))]
+    x = [[f"x{r}_{i}" for i in range(n)] for r in range(k)]
+    code += [f"    x = [{', '.join('[' + ', '.join(row) + ']' for row in x)}]",
+             f"    if not all(map(isfinite, ({', '.join(v for row in x for v in row)},))):",
+             "        return None",
+             "    return x"]
+    namespace = {"isfinite": math.isfinite, "sqrt": math.sqrt, "NORMAL_SCALE": _NORMAL_SCALE,
+                 "PIVOT_FLOOR": _PIVOT_FLOOR, "CONDITION_LIMIT": CONDITION_LIMIT}
+    exec(compile("\n".join(code), f"<lstsq fast path n={n} k={k}>", "exec"), namespace)
+    return namespace["solve"]
 
 
 def _trace_of_inverse(L):
