@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from bits import identical
-from vs_core import backends
+from vs_core import backends, linalg
 from vs_core.camera import interaction_matrix
 from vs_core.linalg import lstsq
 
@@ -65,6 +65,14 @@ def paths(monkeypatch):
         return xp, out
 
     monkeypatch.setattr(backends, "run", counting)
+    fast_path = linalg._fast_path_on_floats
+
+    def counting_fast_path(A, b, batch):  # lstsq's normal equations on floats, outside run
+        out = fast_path(A, b, batch)
+        counts["_normal_equations", "Floats"] += out[0] is not None
+        return out
+
+    monkeypatch.setattr(linalg, "_fast_path_on_floats", counting_fast_path)
     return counts
 
 

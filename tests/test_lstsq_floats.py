@@ -1,5 +1,5 @@
-"""vs_core.linalg's fast path on Python floats (a small batch, a controller's batch of one): its numpy dot
-products and generated straight-line Cholesky, condition bound and substitution give every episode the
+"""vs_core.linalg's fast path on Python floats (a small batch, a controller's batch of one): its generated
+straight-line dot products (or numpy's), Cholesky, condition bound and substitution give every episode the
 bits of the loops on floats and of its row of a batch of 8192 on arrays, on random and the laws' matrices."""
 
 import numpy as np
@@ -35,12 +35,18 @@ def interaction_problems(rng, size):
 
 
 class LoopFloats(backends.Floats):
-    """Floats whose type is not Floats: _normal_equations takes its loops."""
+    """The float backend, under another name."""
 
 
 def generic_floats(A, b):
     """_normal_equations's loops on floats, for one episode (A (m, n), b (k, m))."""
     return linalg._normal_equations(LoopFloats((1,)), A.tolist(), b.tolist())
+
+
+def unrolled(A, b):
+    """The unrolled fast path of one episode: (x (k, n), fast)."""
+    x, fast = linalg._fast_path_on_floats(A[None], b[None], (1,))
+    return x[0], bool(fast[0])
 
 
 def check(A, b, rows):
@@ -49,19 +55,26 @@ def check(A, b, rows):
     for i in rows:
         x_one, ok_one = linalg.lstsq(A[i], b[i])
         assert identical(x_one, x[i]) and ok_one == ok[i], i
-        got, fast = linalg._normal_equations_on_floats(A[i].tolist(), b[i].tolist())
+        got, fast = unrolled(A[i], b[i])
         want, want_fast = generic_floats(A[i], b[i])
-        assert fast == want_fast and (not fast or identical(np.array(got), np.array(want))), i
+        assert fast == want_fast and identical(got, np.array(want)), i
 
 
-@pytest.mark.parametrize("m, n, k", [(8, 6, 1), (8, 4, 2), (8, 3, 2), (3, 3, 1), (12, 8, 3), (1, 1, 1)])
-def test_random_problems_give_the_loops_and_the_batch_bit_for_bit(m, n, k):
+@pytest.fixture(params=["unrolled dots", "numpy dots"])
+def dots(request, monkeypatch):
+    """Either route of the dot products (numpy's above _UNROLLED_MAX_M)."""
+    if request.param == "numpy dots":
+        monkeypatch.setattr(linalg, "_UNROLLED_MAX_M", 0)
+
+
+@pytest.mark.parametrize("m, n, k", [(8, 6, 1), (8, 4, 2), (8, 3, 2), (3, 3, 1), (12, 8, 3), (1, 1, 1), (40, 6, 1)])
+def test_random_problems_give_the_loops_and_the_batch_bit_for_bit(m, n, k, dots):
     rng = np.random.default_rng(m * 100 + n * 10 + k)
     A, b = random_problems(rng, 8192, m, n, k)
     check(A, b, range(0, 8192, 37))
 
 
-def test_the_laws_matrices_give_the_loops_and_the_batch_bit_for_bit():
+def test_the_laws_matrices_give_the_loops_and_the_batch_bit_for_bit(dots):
     rng = np.random.default_rng(7)
     for A, b in interaction_problems(rng, 8192):
         x, ok = linalg.lstsq(A, b)
@@ -69,20 +82,23 @@ def test_the_laws_matrices_give_the_loops_and_the_batch_bit_for_bit():
         for i in range(0, 8192, 41):
             x_one, ok_one = linalg.lstsq(A[i], b[i])
             assert identical(x_one, x[i]) and ok_one == ok[i], i
-            got, fast = linalg._normal_equations_on_floats(A[i].tolist(), b[i].tolist())
+            got, fast = unrolled(A[i], b[i])
             want, want_fast = generic_floats(A[i], b[i])
-            assert fast == want_fast and identical(np.array(got), np.array(want)), i
+            assert fast == want_fast and identical(got, np.array(want)), i
 
 
 def test_the_unrolled_path_runs_on_floats_up_to_its_size_and_the_loops_beyond(monkeypatch):
     calls = []
-    unrolled = linalg._normal_equations_on_floats
-    monkeypatch.setattr(linalg, "_normal_equations_on_floats", lambda A, b: calls.append(len(A[0])) or unrolled(A, b))
+    fast_path = linalg._fast_path_on_floats
+    monkeypatch.setattr(linalg, "_fast_path_on_floats",
+                        lambda A, b, batch: calls.append(A.shape[-1]) or fast_path(A, b, batch))
     rng = np.random.default_rng(3)
     for n in (linalg._UNROLLED_MAX_N, linalg._UNROLLED_MAX_N + 1):
         A, b = rng.normal(size=(20, n + 3, n)), rng.normal(size=(20, n + 3))
         x, ok = linalg.lstsq(A, b)
         assert ok.all()
-        one = [linalg.lstsq(A[i], b[i]) for i in range(3)]
-        assert all(identical(xi, x[i]) for i, (xi, _) in enumerate(one))
-    assert calls == [linalg._UNROLLED_MAX_N] * 3
+        above = slice(3, 4 + backends.FLOAT_BATCH)
+        one = [linalg.lstsq(A[i], b[i]) for i in range(3)] + [linalg.lstsq(A[above], b[above])]
+        assert all(identical(xi, x[i]) for i, (xi, _) in enumerate(one[:3]))
+        assert identical(one[3][0], x[above])
+    assert calls == [linalg._UNROLLED_MAX_N] * 3  # not n + 1, not a batch above FLOAT_BATCH

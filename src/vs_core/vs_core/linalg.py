@@ -57,15 +57,51 @@ def lstsq(A: np.ndarray, b: np.ndarray, rcond: float = PINV_RCOND) -> tuple[np.n
     if not multi:
         b = b[..., None, :]
     batch = backends.broadcast_shapes(A.shape[:-2], b.shape[:-2])
+    size = math.prod(batch)
+    x = None
     if A.shape[-2] >= A.shape[-1]:
-        xp, (x, fast) = backends.run(_normal_equations, batch, [(A, 2), (b, 2)])
-        x, fast = xp.pack(x), xp.pack(fast, bool)
+        if 0 < size <= backends.FLOAT_BATCH and A.shape[-1] <= _UNROLLED_MAX_N:
+            x, fast = _fast_path_on_floats(A, b, batch)  # None where Python raises and IEEE gives inf or NaN
+        if x is None:
+            xp, (x, fast) = backends.run(_normal_equations, batch, [(A, 2), (b, 2)])
+            x, fast = xp.pack(x), xp.pack(fast, bool)
     else:  # wide: A^T A is singular
         x, fast = np.zeros(batch + b.shape[-2:-1] + A.shape[-1:]), np.zeros(batch, bool)
     ok = fast.copy()
-    if not fast.all():
+    if not (fast.item() if size == 1 else fast.all()):
         _pseudo_inverse_where(~fast, A, b, batch, rcond, x, ok)
     return (x if multi else x[..., 0, :]), ok
+
+
+def _fast_path_on_floats(A: np.ndarray, b: np.ndarray, batch: tuple) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``_normal_equations`` of a small batch, episode by episode, its every operation in the same order:
+    the dot products as numpy's elementwise products summed by ``np.add.accumulate`` along m (sequential,
+    as ``_dot``), the rest on Python floats by ``_unrolled_fast_path``. A (batch'..., m, n), b (batch'..., k,
+    m) -> (x (batch..., k, n), fast (batch...)), or (None, None) where Python raises (then the backends'
+    route, whose arrays give IEEE's inf or NaN)."""
+    m, n = A.shape[-2:]
+    k = b.shape[-2]
+    if A.shape[:-2] != batch:
+        A = np.broadcast_to(A, batch + (m, n))
+    if b.shape[:-2] != batch:
+        b = np.broadcast_to(b, batch + (k, m))
+    xs, flags = [], []
+    try:
+        if m <= _UNROLLED_MAX_M:
+            solve = _unrolled_fast_path(n, k, m)
+            xs = [solve(A_e + b_e) for A_e, b_e in zip(A.reshape(-1, m * n).tolist(), b.reshape(-1, k * m).tolist())]
+        else:
+            solve = _unrolled_fast_path(n, k)
+            for A_e, b_e in zip(A.reshape(-1, m, n), b.reshape(-1, k, m)):
+                columns = A_e.T
+                # products[i, j] = column i times row j of (columns, b), summed along m: A^T A, then A^T b
+                products = columns[:, None, :] * np.concatenate((columns, b_e))
+                xs.append(solve(np.add.accumulate(products, axis=-1)[..., -1].ravel().tolist()))
+    except (ZeroDivisionError, ValueError):
+        return None, None
+    flags = [x is not None for x in xs]
+    xs = [[[0.0] * n] * k if x is None else x for x in xs]
+    return np.array(xs).reshape(batch + (k, n)), np.array(flags).reshape(batch)
 
 
 def _pseudo_inverse_where(where, A, b, batch, rcond, x, ok):
@@ -89,8 +125,6 @@ def _pseudo_inverse_where(where, A, b, batch, rcond, x, ok):
 def _normal_equations(xp, A: list, b: list) -> tuple[list, object]:
     """The fast path on trees (vs_core.backends): A as m rows of n, b as k right-hand sides of m ->
     (x as k solutions of n, fast); where not ``fast`` the caller takes the SVD path."""
-    if type(xp) is backends.Floats and len(A[0]) <= _UNROLLED_MAX_N:
-        return _normal_equations_on_floats(A, b)
     cols = [list(c) for c in zip(*A)]
     n = len(cols)
     M = [[_dot(cols[i], cols[j]) if j <= i else None for j in range(n)] for i in range(n)]
@@ -110,49 +144,38 @@ def _normal_equations(xp, A: list, b: list) -> tuple[list, object]:
 
 _UNROLLED_MAX_N = 8
 """Largest n whose fast path on floats runs as generated straight-line code (its size grows as n^3)."""
-
-
-def _normal_equations_on_floats(A: list, b: list) -> tuple[list, bool]:
-    """``_normal_equations`` for one episode on Python floats, its every operation in the same order:
-    the dot products as numpy's elementwise products summed by ``np.add.accumulate`` along m (sequential,
-    as ``_dot``), the rest by ``_unrolled_fast_path``."""
-    n, k = len(A[0]), len(b)
-    first, second = _dot_pairs(n, k)
-    rows = np.array([*zip(*A), *b])  # the n columns of A, then the k right-hand sides: (n + k, m)
-    products = rows[first] * rows[second]
-    x = _unrolled_fast_path(n, k)(np.add.accumulate(products, axis=1)[:, -1].tolist())
-    if x is None:
-        return [[0.0] * n for _ in range(k)], False
-    return x, True
+_UNROLLED_MAX_M = 32
+"""Largest m whose dot products are part of that code (else numpy's); its size grows as n^2 m."""
 
 
 @functools.cache
-def _dot_pairs(n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row pairs of ``_normal_equations_on_floats``'s (n + k, m) rows whose dot products it needs: the
-    lower triangle of A^T A row by row (i, j <= i), then A^T b right-hand side by right-hand side."""
-    pairs = [(i, j) for i in range(n) for j in range(i + 1)] + [(i, n + r) for r in range(k) for i in range(n)]
-    first, second = (np.array(p) for p in zip(*pairs))
-    return first, second
-
-
-@functools.cache
-def _unrolled_fast_path(n: int, k: int):
-    """The fast path after the dot products, for n unknowns and k right-hand sides, as one generated
-    function of straight-line float arithmetic (no loops, no list indexing): ``solve(s)`` with s the
-    n(n+1)/2 entries of the lower triangle of A^T A (row by row) and the k n entries of A^T b returns
-    x as k solutions of n, or None where ``_normal_equations`` clears ``fast``. Each expression is
-    written as the loops of ``_cholesky``, ``_trace_of_inverse`` and ``_substitute`` compute it
-    (Python evaluates ``a - b * c - d * e`` as ``(a - b * c) - d * e``), so its value is theirs bit
+def _unrolled_fast_path(n: int, k: int, m: int | None = None):
+    """The fast path for n unknowns and k right-hand sides as one generated function of straight-line
+    float arithmetic (no loops, no list indexing), ``solve(s)`` -> x as k solutions of n, or None where
+    ``_normal_equations`` clears ``fast``. s: the n (n + k) dot products of column i of A with row j of
+    (A^T, b), row by row (A^T A, then A^T b, in each row); given m, the m n entries of A then the k m of
+    b instead, row by row, and the dot products are computed as ``_dot`` does. Each expression is
+    written as the loops of ``_dot``, ``_cholesky``, ``_trace_of_inverse`` and ``_substitute`` compute
+    it (Python evaluates ``a - b * c - d * e`` as ``(a - b * c) - d * e``), so its value is theirs bit
     for bit; a pivot or bound that fails returns at once."""
     def terms(head, products, op):
         return head + "".join(f" {op} {p}" for p in products)
 
-    m = [f"m{i}_{j}" for i in range(n) for j in range(i + 1)]
+    # M's upper triangle (the same products, summed alike) is unpacked, never read
+    sums = [f"m{i}_{j}" if j < n else f"y{j - n}_{i}" for i in range(n) for j in range(n + k)]
     y = [f"y{r}_{i}" for r in range(k) for i in range(n)]
     diagonal = [f"m{i}_{i}" for i in range(n)]
-    code = [
-        "def solve(s):",
-        f"    {', '.join(m + y)}, = s",
+    if m is None:
+        code = ["def solve(s):", f"    {', '.join(sums)}, = s"]
+    else:
+        a = [[f"a{q}_{i}" for i in range(n)] for q in range(m)]
+        rhs = [[f"b{r}_{q}" for q in range(m)] for r in range(k)]
+        code = ["def solve(s):", f"    {', '.join(v for row in a + rhs for v in row)}, = s"]
+        code += [f"    m{i}_{j} = {' + '.join(f'{a[q][i]} * {a[q][j]}' for q in range(m))}"
+                 for i in range(n) for j in range(i + 1)]
+        code += [f"    y{r}_{i} = {' + '.join(f'{a[q][i]} * {rhs[r][q]}' for q in range(m))}"
+                 for r in range(k) for i in range(n)]
+    code += [
         f"    if not (all(map(isfinite, ({', '.join(diagonal)},))) and all(map(isfinite, ({', '.join(y)},)))):",
         "        return None",
         f"    scale = max(({', '.join(diagonal)},))",
