@@ -136,15 +136,17 @@ class LawOutput:
 
 def infinity_norm(*parts: np.ndarray) -> np.ndarray:
     """max |x_i| (...) over the last axes of ``parts`` (each (..., n_j)), the norm vpAdaptiveGain takes."""
-    return functools.reduce(np.maximum, [np.abs(p).max(axis=-1) for p in parts])
+    return functools.reduce(np.maximum, [np.maximum.reduce(np.abs(p), axis=-1) for p in parts])
 
 
 def _stack(arrays: list, axis: int) -> np.ndarray:
-    """np.stack of the arrays broadcast to one shape (np.broadcast_arrays costs microseconds where they agree)."""
+    """np.stack of the arrays broadcast to one shape along a new ``axis`` < 0, as one np.concatenate (np.stack
+    and np.broadcast_arrays, where the shapes agree, cost microseconds of Python)."""
     shape = arrays[0].shape
     if any(a.shape != shape for a in arrays):
         arrays = np.broadcast_arrays(*arrays)
-    return np.stack(arrays, axis)
+    new_axis = (Ellipsis, None) + (slice(None),) * (-1 - axis)
+    return np.concatenate([a[new_axis] for a in arrays], axis)
 
 
 def point_error(f: np.ndarray, f_star: np.ndarray) -> np.ndarray:
@@ -253,7 +255,7 @@ def polygon_sigma(f: np.ndarray) -> np.ndarray:
     u, v = f[..., 0], f[..., 1]
     u_next = np.concatenate([u[..., 1:], u[..., :1]], -1)  # np.roll(u, -1, axis=-1), at a fraction of its cost
     v_next = np.concatenate([v[..., 1:], v[..., :1]], -1)
-    twice_area = np.sum(u * v_next - u_next * v, axis=-1)
+    twice_area = np.add.reduce(u * v_next - u_next * v, axis=-1)  # np.sum's value, without its wrapper
     return np.sqrt(np.abs(twice_area) / 2.0)
 
 
@@ -330,6 +332,7 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 
 PCSH_XY = [0, 1, 3, 4]  # Tx, Ty, wx, wy
 PCSH_Z = [2, 5]  # Tz, wz
+_XY, _Z = np.array(PCSH_XY), np.array(PCSH_Z)  # as index arrays (a list is converted at every indexing)
 
 
 @dataclass(frozen=True)
@@ -353,16 +356,16 @@ class PCSH(Law):
         tz = self.gains[..., 2] * log_ratio
         wz = self.gains[..., 5] * angle
         L = interaction(self.goal, f, z, self.interaction)
-        L_xy, L_z = L[..., PCSH_XY], L[..., PCSH_Z]
+        L_xy, L_z = L[..., _XY], L[..., _Z]
         r_z = _stack([tz, wz], -1)
         e = point_error(f, f_star)
         coupling = np.sum(L_z * r_z[..., None, :], axis=-1)
         x, ok_e = lstsq(L_xy, _stack([e, coupling], -2))
-        r_xy = -self.gains[..., PCSH_XY] * x[..., 0, :] - x[..., 1, :]
+        r_xy = -self.gains[..., _XY] * x[..., 0, :] - x[..., 1, :]
         ok = ok_e & sigma_ok
         twist = np.zeros(backends.broadcast_shapes(r_xy.shape[:-1], r_z.shape[:-1]) + (6,))
-        twist[..., PCSH_XY] = r_xy
-        twist[..., PCSH_Z] = r_z
+        twist[..., _XY] = r_xy
+        twist[..., _Z] = r_z
         error_norm = infinity_norm(e / self.goal.focal_px, _stack([log_ratio, angle], -1))
         return LawOutput(np.where(ok[..., None], twist, 0.0), _status(ok, LawStatus.SINGULAR_JACOBIAN), None,
                          error_norm)
