@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -119,3 +120,33 @@ def test_both_feature_decoders_refuse_what_is_cut_short_or_counts_beyond_its_byt
     for decode in (wire.decode_features, wire.decode_feature_floats):
         with pytest.raises(cdr.DecodeError):
             decode(bad)
+
+
+@pytest.mark.parametrize("frame", ["", "a", "ab", "abc", "abcd", "abcde", "abcdef", "abcdefg"])
+def test_twist_and_status_at_every_padding_are_writers_bytes_and_rclpys_message(frame):
+    """The controller's two encoders (one struct.pack each) lay out every alignment phase as cdr.Writer does
+    field by field (rclpy leaves its padding bytes unset, so its bytes are compared as messages)."""
+    xi = (0.25, -1e-300, 3.0, -0.5, -0.0, 1.0)
+    twist = TwistStamped()
+    twist.header.stamp, twist.header.frame_id = to_stamp(7_000_000_001), frame
+    t = twist.twist
+    t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z = xi
+    w = cdr.Writer()
+    w.header(7_000_000_001, frame)
+    w.pack(struct.Struct("<6d"), *xi, align=8)
+    data = wire.encode_twist_stamped(7_000_000_001, frame, np.array(xi))
+    assert data == w.bytes() and deserialize_message(data, TwistStamped) == twist
+    for method, text in [("", ""), ("k", "é"), ("kd", "ab"), ("2.5d", "abc"), ("pcsh_", "x" * 9), ("switched", "s")]:
+        msg = ControllerStatus(code=ControllerStatus.OK, law_status=2, method=method, episode=2**32 - 1, iteration=3,
+                               error_px=-2.5e-7, message=text)
+        msg.header.stamp, msg.header.frame_id = to_stamp(5), frame
+        w = cdr.Writer()
+        w.header(5, frame)
+        w.u8(ControllerStatus.OK)
+        w.u8(2)
+        w.string(method)
+        w.pack(struct.Struct("<II"), 2**32 - 1, 3)
+        w.pack(struct.Struct("<d"), -2.5e-7, align=8)
+        w.string(text)
+        data = wire.encode_status(5, frame, ControllerStatus.OK, 2, method, 2**32 - 1, 3, -2.5e-7, text)
+        assert data == w.bytes() and deserialize_message(data, ControllerStatus) == msg, (method, text)

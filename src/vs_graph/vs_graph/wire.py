@@ -163,11 +163,12 @@ def decode_pose(data: bytes) -> tuple[int, str, tuple, tuple]:
 # --- geometry_msgs/Twist and TwistStamped --------------------------------------------------------------
 
 def encode_twist_stamped(stamp: int, frame_id: str, twist) -> bytes:
-    """twist (vx, vy, vz, wx, wy, wz) [m/s, rad/s]."""
-    w = Writer()
-    w.header(stamp, frame_id)
-    w.pack(_VEC6, *(float(c) for c in twist), align=8)
-    return w.bytes()
+    """twist (vx, vy, vz, wx, wy, wz) [m/s, rad/s]. One struct.pack (Writer's layout: the stamp, the
+    frame id's length, its bytes and NUL, padding to 8, the six doubles)."""
+    sec, nanosec = divmod(int(stamp), NS_PER_S)
+    frame = frame_id.encode()
+    size = len(frame) + 1
+    return struct.pack(f"<4siII{size}s{-(12 + size) % 8}x6d", ENCAPSULATION, sec, nanosec, size, frame, *map(float, twist))
 
 
 def encode_twist(twist) -> bytes:
@@ -197,15 +198,17 @@ class Status:
 
 def encode_status(stamp: int, frame_id: str, code: int, law_status: int, method: str, episode: int, iteration: int,
                   error_px: float, message: str) -> bytes:
-    w = Writer()
-    w.header(stamp, frame_id)
-    w.u8(code)
-    w.u8(law_status)
-    w.string(method)
-    w.pack(_U32X2, episode, iteration)
-    w.pack(_F64, error_px, align=8)
-    w.string(message)
-    return w.bytes()
+    """One struct.pack, in Writer's layout (offsets from the end of the encapsulation)."""
+    sec, nanosec = divmod(int(stamp), NS_PER_S)
+    frame, name, text = frame_id.encode(), method.encode(), message.encode()
+    at_method = 14 + len(frame) + 1  # stamp 8, length 4, frame id and NUL, the two codes
+    pad_method = -at_method % 4
+    at_ids = at_method + pad_method + 4 + len(name) + 1
+    pad_ids = -at_ids % 4
+    pad_error = -(at_ids + pad_ids + 8) % 8
+    return struct.pack(f"<4siII{len(frame) + 1}sBB{pad_method}xI{len(name) + 1}s{pad_ids}xII{pad_error}xdI{len(text) + 1}s",
+                       ENCAPSULATION, sec, nanosec, len(frame) + 1, frame, code & 0xFF, law_status & 0xFF,
+                       len(name) + 1, name, episode, iteration, error_px, len(text) + 1, text)
 
 
 def decode_status(data: bytes) -> Status:
