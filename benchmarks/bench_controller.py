@@ -4,9 +4,11 @@ For each method: one closed-loop episode of task t3 20 deg with 0.5 px of noise 
 camera moved by each answer, as in lockstep), its feature messages recorded, then replayed to a fresh
 run REPEATS times; the figure is CPU seconds (time.process_time) per message, the best of ROUNDS rounds.
 Graph settings: the simulator's parameters, no speed limits (the graph engine's), success_px 0 (every
-message steps the law). The node adds decoding and publishing to this (bench_graph.py's latency).
+message steps the law). The node adds decoding and publishing to this (bench_graph.py's latency); ``--node``
+measures that too: the CPU of ControllerNode._on_features per message (decode, decide, encode, rclpy's publish
+to topics nobody subscribes to), in process on a private context, the same messages as CDR bytes.
 
-    python benchmarks/bench_controller.py [--methods ibvs pcsh 2.5d kd] [--steps 300]
+    python benchmarks/bench_controller.py [--methods ibvs pcsh 2.5d kd] [--steps 300] [--node]
 """
 
 from __future__ import annotations
@@ -78,15 +80,55 @@ def decide_cpu_ms(method: str, steps: int) -> float:
     return best * 1e3
 
 
+def on_features_cpu_ms(method: str, steps: int) -> float:
+    """Best CPU time [ms] per ControllerNode._on_features over ROUNDS rounds of REPEATS replays of one episode."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from vs_controllers.controller_node import ControllerNode
+    from vs_graph import wire
+
+    scene = Scene()
+    camera = Intrinsics(scene.focal_px, scene.focal_px)
+    messages = episode_messages(method, steps)
+    context = Context()
+    rclpy.init(context=context)
+    overrides = {**SIMULATOR_PARAMETERS, "control_rate_hz": RATE_HZ, "success_px": 0.0, "use_sim_time": True,
+                 "max_linear_speed": math.inf, "max_angular_speed": math.inf}  # sim time 0: no message is stale
+    try:
+        node = ControllerNode(method, context=context,
+                              parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        node.servo.set_intrinsics(camera)
+        node.servo.set_goal(*camera.from_core(scene.goal_features), scene.goal_depths)
+        best = math.inf
+        for r in range(ROUNDS):
+            data = [wire.encode_features(m.stamp, m.frame_id, r * REPEATS + episode, m.iteration, m.u, m.v, m.depth)
+                    for episode in range(REPEATS) for m in messages]
+            start = time.process_time()
+            for d in data:
+                node._on_features(d)
+            best = min(best, (time.process_time() - start) / len(data))
+        codes = {answer.code for answer in node.servo._answers.values()}
+        if codes != {0}:
+            raise RuntimeError(f"the node answered with codes {codes}, not only OK: not the servo's path")
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    return best * 1e3
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--methods", nargs="*", default=["ibvs", "pcsh", "2.5d", "kd"])
     ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--node", action="store_true", help="ControllerNode._on_features instead of Servo.decide")
     args = ap.parse_args()
-    print(f"Servo.decide, task t3 20 deg, noise {NOISE_PX} px, true depth, {args.steps} messages x {REPEATS}, "
+    what, measure_ms = ("ControllerNode._on_features", on_features_cpu_ms) if args.node else ("Servo.decide", decide_cpu_ms)
+    print(f"{what}, task t3 20 deg, noise {NOISE_PX} px, true depth, {args.steps} messages x {REPEATS}, "
           f"best of {ROUNDS}: CPU ms per message")
     for method in args.methods:
-        print(f"{method:>6} {decide_cpu_ms(method, args.steps):8.4f}", flush=True)
+        print(f"{method:>6} {measure_ms(method, args.steps):8.4f}", flush=True)
 
 
 if __name__ == "__main__":
