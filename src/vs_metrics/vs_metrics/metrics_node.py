@@ -460,15 +460,15 @@ class MetricsNode(Node):
 
     def _commit(self, rec: Record, *control: str) -> None:
         """Write measurement k's messages (and the control answering it) to the bag."""
-        for kind, data in rec.measurement:
-            self._write(rec, kind, rec.stamp, data)
-        rec.measurement = []
+        messages, rec.measurement = rec.measurement, []
         for kind in control:
             entry = self._stamped[kind].pop(rec.stamp, None)
             if entry is not None:
-                self._write(rec, kind, rec.stamp, entry[1])
+                messages.append((kind, entry[1]))
         if rec.bag is not None:
-            self._record_io(rec, rec.bag.end_measurement)
+            topic = self._topic
+            self._record_io(rec, rec.bag.write_measurement, rec.stamp,
+                            [(topic[kind], TYPE_NAMES[kind], data) for kind, data in messages])
 
     def _write(self, rec: Record, kind: str, stamp: int, data: bytes) -> None:
         if rec.bag is not None:
