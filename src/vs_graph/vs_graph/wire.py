@@ -26,6 +26,13 @@ from vs_graph.cdr import ENCAPSULATION, HEADER_SIZE, TIME, DecodeError, Reader, 
 from vs_graph.convert import NS_PER_S
 
 _STAMP_END = HEADER_SIZE + TIME.size
+_STAMP_LENGTH = struct.Struct("<iII")
+"""A header's stamp (sec, nanosec) and the length prefix of its frame_id."""
+_STRING_AT = HEADER_SIZE + _STAMP_LENGTH.size
+"""Where a header's frame_id text begins."""
+_U32X3 = struct.Struct("<III")
+_U32_STAMP_LENGTH = struct.Struct("<IiII")
+_F64_U32 = struct.Struct("<dI")
 _F64 = struct.Struct("<d")
 _VEC6 = struct.Struct("<6d")
 _VEC7 = struct.Struct("<7d")
@@ -114,6 +121,36 @@ class FeatureFloats(NamedTuple):
 
 def decode_feature_floats(data: bytes) -> FeatureFloats:
     """``decode_features``'s values (the same bits, the same DecodeErrors) as tuples of floats."""
+    # The metrics node decodes two a step: bytes that fit are read in one pass, anything else field by field
+    size = len(data)
+    if size >= 28 and data[0] == 0 and data[1] == 1:
+        sec, nanosec, n = _STAMP_LENGTH.unpack_from(data, HEADER_SIZE)
+        pos = _STRING_AT + n + (-n % 4)
+        if nanosec < NS_PER_S and n and pos + 12 <= size:
+            try:
+                frame = data[_STRING_AT:_STRING_AT + n - 1].decode()
+            except UnicodeDecodeError:
+                frame = None
+            if frame is not None:
+                episode, iteration, count = _U32X3.unpack_from(data, pos)
+                pos += 12
+                seqs = []
+                while True:
+                    if count:
+                        pos += (HEADER_SIZE - pos) % 8
+                        if count > size or pos + 8 * count > size:
+                            break
+                        seqs.append((_F64_RUNS[count] if count < len(_F64_RUNS) else struct.Struct(f"<{count}d"))
+                                    .unpack_from(data, pos))
+                        pos += 8 * count
+                    else:
+                        seqs.append(())
+                    if len(seqs) == 3:
+                        return FeatureFloats(sec * NS_PER_S + nanosec, frame, episode, iteration, *seqs)
+                    if pos + 4 > size:
+                        break
+                    (count,) = _U32.unpack_from(data, pos)
+                    pos += 4
     r = Reader(data)
     stamp, frame = r.header()
     episode, iteration = r.unpack(_U32X2)
@@ -154,6 +191,19 @@ def encode_pose(stamp: int, frame_id: str, position, quaternion) -> bytes:
 
 def decode_pose(data: bytes) -> tuple[int, str, tuple, tuple]:
     """(stamp, frame_id, position (x, y, z), quaternion (x, y, z, w))."""
+    size = len(data)
+    if size >= 16 and data[0] == 0 and data[1] == 1:  # in one pass when the bytes fit, else field by field
+        sec, nanosec, n = _STAMP_LENGTH.unpack_from(data, HEADER_SIZE)
+        pos = _STRING_AT + n
+        pos += (HEADER_SIZE - pos) % 8
+        if nanosec < NS_PER_S and n and pos + _VEC7.size <= size:
+            try:
+                frame = data[_STRING_AT:_STRING_AT + n - 1].decode()
+            except UnicodeDecodeError:
+                pass
+            else:
+                values = _VEC7.unpack_from(data, pos)
+                return sec * NS_PER_S + nanosec, frame, values[:3], values[3:]
     r = Reader(data)
     stamp, frame = r.header()
     values = r.unpack(_VEC7, align=8)
@@ -182,8 +232,10 @@ def decode_twist_stamped(data: bytes) -> tuple[int, str, np.ndarray]:
 
 # --- vs_interfaces/ControllerStatus --------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class Status:
+class Status(NamedTuple):
+    """A decoded vs_interfaces/ControllerStatus: stamp [ns], frame, code, law_status, method, episode,
+    iteration, error_px [px], message (a tuple: the metrics node decodes one a step)."""
+
     stamp: int
     frame_id: str
     code: int
@@ -209,6 +261,29 @@ def encode_status(stamp: int, frame_id: str, code: int, law_status: int, method:
 
 
 def decode_status(data: bytes) -> Status:
+    size = len(data)
+    if size >= 16 and data[0] == 0 and data[1] == 1:  # in one pass when the bytes fit, else field by field
+        sec, nanosec, n = _STAMP_LENGTH.unpack_from(data, HEADER_SIZE)
+        codes = _STRING_AT + n
+        at = codes + 2 + (-(codes + 2) % 4)  # the method's length prefix
+        if nanosec < NS_PER_S and n and at + 4 <= size:
+            (m,) = _U32.unpack_from(data, at)
+            pos = at + 4 + m
+            pos += -pos % 4  # episode, iteration
+            last = pos + 8 + (HEADER_SIZE - pos - 8) % 8  # error_px, the message's length prefix
+            if m and last + 12 <= size:
+                error, k = _F64_U32.unpack_from(data, last)
+                if k and last + 12 + k <= size:
+                    try:
+                        frame = data[_STRING_AT:_STRING_AT + n - 1].decode()
+                        method = data[at + 4:at + 3 + m].decode()
+                        message = data[last + 12:last + 11 + k].decode()
+                    except UnicodeDecodeError:
+                        pass
+                    else:
+                        episode, iteration = _U32X2.unpack_from(data, pos)
+                        return Status(sec * NS_PER_S + nanosec, frame, data[codes], data[codes + 1], method, episode,
+                                      iteration, error, message)
     r = Reader(data)
     stamp, frame = r.header()
     code, law_status = r.u8(), r.u8()
@@ -309,6 +384,16 @@ def encode_marker_array(stamp: int, frame_id: str, lines: list[Lines], delete_al
 
 def marker_array_stamp(data: bytes) -> int:
     """The stamp [ns] of a MarkerArray: its first marker's (every array here stamps all its markers alike)."""
+    size = len(data)
+    if size >= 20 and data[0] == 0 and data[1] == 1:  # in one pass when the bytes fit, else field by field
+        count, sec, nanosec, n = _U32_STAMP_LENGTH.unpack_from(data, HEADER_SIZE)
+        if count and nanosec < NS_PER_S and n and _U32.size + _STRING_AT + n <= size:
+            try:
+                data[_U32.size + _STRING_AT:_U32.size + _STRING_AT + n - 1].decode()
+            except UnicodeDecodeError:
+                pass
+            else:
+                return sec * NS_PER_S + nanosec
     r = Reader(data)
     (n,) = r.unpack(_U32)
     if not n:

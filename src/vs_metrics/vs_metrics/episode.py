@@ -11,6 +11,8 @@ judged on the true state alone (divergence, max_iterations), never a success or 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from vs_interfaces.msg import ControllerStatus
 
@@ -19,6 +21,7 @@ from vs_core.camera import Sensor
 from vs_core.engine import METRICS
 from vs_core.halt import FloatTracker, Halt, HaltCriteria, Tracker, law_failure_halt
 from vs_core.platforms import ARM_METRICS, ArmMetrics, ArmPlatform, PlatformState
+from vs_graph.convert import matrix_from_quaternion
 
 
 class EpisodeMetrics:
@@ -130,6 +133,22 @@ class EpisodeMetrics:
         columns = None if self.arm is None else self.arm.columns(self.reachable)
         out.update({name: float("nan") if columns is None else columns[name][0].item() for name in ARM_METRICS})
         return out
+
+
+def pose_rows(position, quaternion) -> list:
+    """T_wc (4, 4) as nested lists of floats of a camera_pose: position (x, y, z) [m] and quaternion
+    (x, y, z, w), rotated as ``vs_graph.convert.matrix_from_quaternion`` does, the same floats (and its
+    ValueError for a zero or non-finite quaternion)."""
+    x, y, z, w = quaternion
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (math.isfinite(n) and n > 0.0):
+        matrix_from_quaternion(x, y, z, w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    px, py, pz = position
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w), px],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w), py],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), pz],
+            [0.0, 0.0, 0.0, 1.0]]
 
 
 def _floats(a):

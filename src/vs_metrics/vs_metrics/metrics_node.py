@@ -56,14 +56,14 @@ from vs_core.arm import Arm
 from vs_core.halt import Halt
 from vs_core.platforms import ARM_METRICS, ArmPlatform
 from vs_graph import cdr, contract, wire
-from vs_graph.convert import Intrinsics, episode_sensor, halt_criteria, matrix_from_quaternion, point_arrays, stamp_ns, to_stamp
+from vs_graph.convert import Intrinsics, episode_sensor, halt_criteria, point_arrays, stamp_ns, to_stamp
 from vs_graph.params import ParameterError, declare, load_spec
 from vs_graph.paths import directory_problem
 from vs_graph.runtime import run_node
 from vs_graph.typestore import project_typestore
 
 from vs_metrics.bag import EpisodeBag, bag_name, ros_type_name
-from vs_metrics.episode import EpisodeMetrics
+from vs_metrics.episode import EpisodeMetrics, pose_rows
 
 SPECS = load_spec("vs_metrics", "parameters.yaml")
 ABORT_REASONS = {h.label: h for h in (Halt.NODE_DIED, Halt.NO_FEATURES)}
@@ -359,9 +359,7 @@ class MetricsNode(Node):
                 f_measured = self._core_points(meas[0])
                 rec.paired.add(stamp)
                 del self._stamped["features"][stamp]
-            _, _, position, quaternion = wire.decode_pose(pose[1])
-            T = [row + [p] for row, p in zip(matrix_from_quaternion(*quaternion).tolist(), position)]
-            T.append([0.0, 0.0, 0.0, 1.0])
+            T = pose_rows(*wire.decode_pose(pose[1])[2:])
             q = None
             if rec.on_arm:
                 q = wire.decode_joint_state(self._stamped["joints"][stamp][1])[2]
@@ -400,16 +398,16 @@ class MetricsNode(Node):
         pose = self._stamped["pose"].get(stamp)
         if pose is None:
             return None
-        if rec.extra and any(stamp not in self._stamped[kind] for kind in rec.extra):
-            return None
-        clock = wire.encode_clock(stamp) if rec.lockstep else None
+        for kind in rec.extra:
+            if stamp not in self._stamped[kind]:
+                return None
         meas = self._stamped["features"].get(stamp)
         if meas is None:
             if rec.lockstep and rec.stop_after is None:
                 return None
             if not (any(s > stamp for s in self._stamped["features"]) or self._impatient(rec)):
                 return None
-        return true, pose, clock, meas
+        return true, pose, wire.encode_clock(stamp) if rec.lockstep else None, meas
 
     def _wait(self, rec: Record) -> None:
         """The episode cannot go on yet: note since when (the patience of match_timeout_s), and end a
