@@ -1,6 +1,10 @@
 """What the recorder's chunk cadence costs: ``vs_metrics.bag.EpisodeBag`` writing one episode's messages
 with a chunk closed and flushed every N measurements, against one chunk per episode (no flush) and
-rosbags' own MCAP writer (the recorder before it flushed).
+rosbags' own MCAP writer (the recorder before it flushed). And why ``vs_metrics.bag.McapStorage`` packs
+each message's MCAP records itself: the same bag through mcap's own Writer (tests/mcap_reference.py,
+the recorder before; the same bytes, tests/test_bag_writer.py), and the metrics node's call, one
+``write_measurement`` of a measurement's messages (restamped with its first stamp, as the node stamps
+them).
 
 The messages are those of a ``bagsynth.write_stream`` episode (features, features_true, camera_pose,
 controller status, cmd_twist, episode_progress per measurement, as the metrics node records them),
@@ -33,6 +37,22 @@ def record(groups, path: Path, every: int) -> float:
     recorder.MEASUREMENTS_PER_CHUNK = every
     t0 = time.process_time()
     record_like_the_metrics_node(groups, path)
+    return time.process_time() - t0
+
+
+def record_measurements(groups, path: Path, bag_class) -> float:
+    """CPU seconds to record ``groups`` by one ``write_measurement`` each (a chunk every 8 measurements)
+    with ``bag_class``: EpisodeBag, or the reference on mcap's Writer."""
+    from mcap_reference import ReferenceBag
+    from vs_metrics import bag as recorder
+
+    recorder.MEASUREMENTS_PER_CHUNK = 8
+    restamped = [(group[0][2], [(topic, msgtype, data) for topic, msgtype, _, data in group]) for group in groups]
+    t0 = time.process_time()
+    bag = ReferenceBag(path, 8) if bag_class is ReferenceBag else bag_class(path)
+    for stamp, messages in restamped:
+        bag.write_measurement(stamp, messages)
+    bag.close()
     return time.process_time() - t0
 
 
@@ -83,15 +103,23 @@ def main() -> int:
         print(f"load average {os.getloadavg()[0]:.2f}; {n} measurements, {messages} messages")
         print("| chunk every | write [us/measurement] | size [bytes/measurement] | read [us/measurement] |")
         print("|---|---|---|---|")
-        for every in (1, 4, 8, 16, 64, 10**9, None):
+        from mcap_reference import ReferenceBag
+        from vs_metrics.bag import EpisodeBag
+
+        for every in (1, 4, 8, 16, 64, 10**9, None, "ours", "mcap"):
             path = tmp / f"every{every}"
             writes, reads = [], []
             for _ in range(args.repeats):
                 shutil.rmtree(path, ignore_errors=True)
-                writes.append(record_with_rosbags(groups, path) if every is None else record(groups, path, every))
+                if every in ("ours", "mcap"):
+                    writes.append(record_measurements(groups, path, EpisodeBag if every == "ours" else ReferenceBag))
+                else:
+                    writes.append(record_with_rosbags(groups, path) if every is None else record(groups, path, every))
                 reads.append(read(path))
             size = next(path.glob("*.mcap")).stat().st_size
-            label = {10**9: "episode (no flush)", None: "rosbags' writer (before)"}.get(every, f"{every} measurements")
+            label = {10**9: "episode (no flush)", None: "rosbags' writer (before)",
+                     "ours": "8 measurements, write_measurement (the node)",
+                     "mcap": "8 measurements, write_measurement on mcap's Writer"}.get(every, f"{every} measurements")
             print(f"| {label} | {min(writes) / n * 1e6:.1f} | {size / n:.0f} | {min(reads) / n * 1e6:.1f} |")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -21,7 +21,8 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <!-- mcap: pip only (rosdistro has no rosdep key); the recorder's MCAP writer; pinned in requirements.lock -->
+  <!-- mcap: pip only (rosdistro has no rosdep key); the recorder's MCAP records; pinned in requirements.lock -->
+  <!-- zstandard: pip only (rosdistro has no rosdep key); zstd chunks in rosbags' storage mode; pinned in requirements.lock -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -284,6 +284,26 @@ def _norms(f: list, f_star: list | None = None) -> list:
     return out
 
 
+def _mean_norm(f: list, f_star: list, n: int) -> float:
+    """``_sum(_norms(f, f_star)) / n`` (n = len(f)): below 8 points summed in the loop, the same order."""
+    if n >= 8:
+        return _sum(_norms(f, f_star)) / n
+    s = None
+    for (u, v), (us, vs) in zip(f, f_star):
+        du, dv = u - us, v - vs
+        r = math.sqrt(du * du + dv * dv)
+        s = r if s is None else s + r
+    return s / n
+
+
+def _beyond(radius: list, limit: list) -> bool:
+    """Whether any radius exceeds its limit."""
+    for r, most in zip(radius, limit):
+        if r > most:
+            return True
+    return False
+
+
 @dataclass
 class FloatTracker:
     """The ``Tracker`` of one episode on Python floats: the metrics node's batch of one, without numpy's
@@ -322,8 +342,8 @@ class FloatTracker:
         if not n or len(f_measured) != n or len(f_star) != n or len(z_true) != n:
             raise ValueError(f"FloatTracker.observe: {len(f_measured)} measured, {n} true, {len(f_star)} goal "
                              f"points and {len(z_true)} depths; wanted the same number, at least one")
-        e = _sum(_norms(f_measured, f_star)) / n
-        e_true = _sum(_norms(f_true, f_star)) / n
+        e = _mean_norm(f_measured, f_star, n)
+        e_true = _mean_norm(f_true, f_star, n)
         errors = self.errors
         errors[k % len(errors)] = e
 
@@ -348,7 +368,7 @@ class FloatTracker:
             halt = Halt.DIVERGED_DEPTH
         elif sensor is not None and _off_sensor(sensor, f_true, z_true):
             halt = Halt.LEFT_IMAGE
-        elif started and any(r > limit for r, limit in zip(radius, self.fov_limit)):
+        elif started and _beyond(radius, self.fov_limit):
             halt = Halt.DIVERGED_FOV
         elif e < criteria.success_px:
             halt = Halt.SUCCESS
