@@ -68,9 +68,9 @@ class McapStorage:
     them), chunks compressed with zstd in rosbags' ``storage`` mode, else not.
 
     The records are mcap's (``mcap.records``) but for the two of every message: its Message record and
-    its entry of the chunk's MessageIndex, packed here in one go (mcap's Writer spends about 25 us a
-    message on them in Python: benchmarks/README.md, "The recorder"). ``write_many`` takes one
-    timestamp's messages at once."""
+    its entry of the chunk's MessageIndex, packed here in one go (mcap's Writer makes about ten Python
+    calls of them: the recorder cost three times as much, benchmarks/README.md, "The metrics node per
+    step, second round"). ``write_many`` takes one timestamp's messages at once."""
 
     def __init__(self, path: Path, compression: CompressionMode):
         self.path = path / f"{path.name}.mcap"
@@ -90,7 +90,7 @@ class McapStorage:
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: dict[int, int] = {}
-        """channel id -> messages, in the order of each channel's first message."""
+        """channel id -> messages in the chunks written, in the order of each channel's first message."""
         self._messages = 0
         self._times = (0, 0)
         self._chunk_count = 0
