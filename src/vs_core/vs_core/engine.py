@@ -163,29 +163,35 @@ def _target_points(scene: Scene) -> list:
 
 
 def _measure_one(scene: Scene, T_wc: np.ndarray, noise: np.ndarray) -> Measurement:
-    """``measure`` of one camera T_wc (1, 4, 4) on Python floats: ``camera_points`` (the inverse pose, then
-    the points) and ``project`` in their batched order, so bit for bit the batch's row."""
-    (r0, r1, r2, _) = T = T_wc[0].tolist()
-    t0, t1, t2 = r0[3], r1[3], r2[3]
-    Rt = [[T[0][i], T[1][i], T[2][i]] for i in range(3)]
-    p = [-(Ri[0] * t0 + Ri[1] * t1 + Ri[2] * t2) for Ri in Rt]
-    (a, b, c), (d, e, f), (g, h, i) = Rt
-    p0, p1, p2 = p
+    """``measure`` of one camera T_wc (1, 4, 4) by ``measure_floats``."""
+    u, v, u_noisy, v_noisy, z = measure_floats(scene, T_wc[0].tolist(), noise[0].tolist())
+    f_true, f_measured = np.empty((1, len(z), 2)), np.empty((1, len(z), 2))
+    f_true[0, :, 0], f_true[0, :, 1], f_measured[0, :, 0], f_measured[0, :, 1] = u, v, u_noisy, v_noisy
+    return Measurement(f_true, f_measured, np.array([z]))
+
+
+def measure_floats(scene: Scene, T_wc: list, noise: list) -> tuple[list, list, list, list, list]:
+    """``measure`` of one camera on Python floats, bit for bit its row of a batch: ``camera_points`` (the
+    inverse pose, then the points) and ``project`` in their batched order. T_wc: 4 rows of 4 floats (goal
+    frame); noise: N pairs [px]. -> true u, v (N,) [px], measured u, v (N,) [px] (on the sensor's grid with
+    a finite sensor), true depths z (N,) [m]."""
+    (a, d, g, t0), (b, e, h, t1), (c, f, i, t2) = T_wc[0], T_wc[1], T_wc[2]  # R^T row by row
+    p0, p1, p2 = -((a * t0 + b * t1) + c * t2), -((d * t0 + e * t1) + f * t2), -((g * t0 + h * t1) + i * t2)
     focal = float(scene.focal_px)
     tiny = _TINY
-    X_c, f_true, f_measured = [], [], []
-    for (x, y, z), (nu, nv) in zip(_target_points(scene), noise[0].tolist()):
+    us, vs, us_noisy, vs_noisy, zs = [], [], [], [], []
+    for (x, y, z), (nu, nv) in zip(_target_points(scene), noise):
         xc, yc, zc = (a * x + b * y + c * z) + p0, (d * x + e * y + f * z) + p1, (g * x + h * y + i * z) + p2
         zd = zc if zc != 0.0 else tiny
         u, v = focal * xc / zd, focal * yc / zd
-        X_c.append(zc)
-        f_true.append((u, v))
-        f_measured.append((u + nu, v + nv))
-    f_true, f_measured = np.array([f_true]), np.array([f_measured])
-    sensor = scene.sensor
-    if sensor is not None:
-        f_measured = sensor.quantise(f_measured)
-    return Measurement(f_true, f_measured, np.array([X_c]))
+        us.append(u)
+        vs.append(v)
+        us_noisy.append(u + nu)
+        vs_noisy.append(v + nv)
+        zs.append(zc)
+    if scene.sensor_width_px is not None:
+        us_noisy, vs_noisy = scene.sensor.quantise(np.array([us_noisy, vs_noisy]).T).T.tolist()  # on (N, 2)
+    return us, vs, us_noisy, vs_noisy, zs
 
 
 def move(T_wc: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:

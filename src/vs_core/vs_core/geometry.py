@@ -7,6 +7,9 @@ frame, v in metres per unit time, w in radians per unit time. Angles are radians
 
 from __future__ import annotations
 
+import math
+import struct
+
 import numpy as np
 
 _SMALL_ANGLE = 1e-6
@@ -88,10 +91,10 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     ``T @ se3_exp(xi * dt)`` moves a pose T by the constant body-frame twist xi for dt.
     """
     xi = _check_last("xi", xi, (6,))
+    if xi.shape == (1, 6):
+        return se3_exp_one(xi[0].tolist())
     v, w = xi[..., :3], xi[..., 3:]
     theta = np.sqrt(np.add.reduce(w * w, axis=-1))  # np.linalg.norm(w, axis=-1) without its checks
-    if theta.shape == (1,):
-        return _se3_exp_one(xi[0].tolist(), theta)
     small = theta < _SMALL_ANGLE
     safe = np.where(small, 1.0, theta)
     b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
@@ -107,27 +110,42 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     return T
 
 
-def _se3_exp_one(xi: list, theta: np.ndarray) -> np.ndarray:
-    """``se3_exp`` of one twist xi (6,) as Python floats, theta (1,) its rotation angle [rad]: the batched
-    expressions in the same order, with numpy's sin, cos and cube, so bit for bit the batch's row. -> (1, 4, 4)."""
+_POSE_ONE = struct.Struct("<16d")
+
+
+def se3_exp_one(xi: list) -> np.ndarray:
+    """``se3_exp`` of one twist xi (6,) as Python floats -> (1, 4, 4): the batched expressions in the same
+    order (numpy's add.reduce of three is left to right; numpy's sin, cos and cube), so bit for bit the
+    batch's row."""
     v0, v1, v2, w0, w1, w2 = xi
-    t = float(theta[0])
+    t = math.sqrt((w0 * w0 + w1 * w1) + w2 * w2)
     t2 = t * t
     if t < _SMALL_ANGLE:
         a, b, c = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
     else:
+        theta = np.array((t,))
         sin, cos, cube = float(np.sin(theta)[0]), float(np.cos(theta)[0]), float((theta**3)[0])
         a, b, c = sin / t, (1.0 - cos) / t2, (t - sin) / cube
-    K = ((0.0, -w2, w1), (w2, 0.0, -w0), (-w1, w0, 0.0))
-    K2 = ((w0 * w0 - t2, w0 * w1, w0 * w2), (w1 * w0, w1 * w1 - t2, w1 * w2), (w2 * w0, w2 * w1, w2 * w2 - t2))
-    rows = []
-    for i in range(3):
-        Ki, K2i = K[i], K2[i]
-        R = [(float(i == j) + a * Ki[j]) + b * K2i[j] for j in range(3)]
-        V = [(float(i == j) + b * Ki[j]) + c * K2i[j] for j in range(3)]
-        rows.append(R + [V[0] * v0 + V[1] * v1 + V[2] * v2])
-    rows.append([0.0, 0.0, 0.0, 1.0])
-    return np.array([rows])
+    # K = skew(w) (zero diagonal), K2 = w w^T - t2 I; R = (I + a K) + b K2, V = (I + b K) + c K2
+    k01, k02, k12 = -w2, w1, -w0
+    k10, k20, k21 = w2, -w1, w0
+    q00, q01, q02 = w0 * w0 - t2, w0 * w1, w0 * w2
+    q10, q11, q12 = w1 * w0, w1 * w1 - t2, w1 * w2
+    q20, q21, q22 = w2 * w0, w2 * w1, w2 * w2 - t2
+    z = 0.0
+    V00, V01, V02 = (1.0 + b * z) + c * q00, (0.0 + b * k01) + c * q01, (0.0 + b * k02) + c * q02
+    V10, V11, V12 = (0.0 + b * k10) + c * q10, (1.0 + b * z) + c * q11, (0.0 + b * k12) + c * q12
+    V20, V21, V22 = (0.0 + b * k20) + c * q20, (0.0 + b * k21) + c * q21, (1.0 + b * z) + c * q22
+    T = bytearray(_POSE_ONE.size)
+    _POSE_ONE.pack_into(
+        T, 0, (1.0 + a * z) + b * q00, (0.0 + a * k01) + b * q01, (0.0 + a * k02) + b * q02,
+        (V00 * v0 + V01 * v1) + V02 * v2,
+        (0.0 + a * k10) + b * q10, (1.0 + a * z) + b * q11, (0.0 + a * k12) + b * q12,
+        (V10 * v0 + V11 * v1) + V12 * v2,
+        (0.0 + a * k20) + b * q20, (0.0 + a * k21) + b * q21, (1.0 + a * z) + b * q22,
+        (V20 * v0 + V21 * v1) + V22 * v2,
+        0.0, 0.0, 0.0, 1.0)
+    return np.frombuffer(T).reshape(1, 4, 4)
 
 
 def make_pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:

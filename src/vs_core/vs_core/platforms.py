@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vs_core import arm as arm_kinematics
-from vs_core.geometry import se3_exp
+from vs_core.geometry import se3_exp, se3_exp_one
 from vs_core.halt import Halt
 
 ARM_RATE_HZ = 10.0
@@ -53,6 +53,8 @@ class Free:
 
     def move(self, state: PlatformState, twist: np.ndarray, dt: float) -> tuple[PlatformState, None]:
         """The cameras after the body-frame twists (B, 6) held for dt (the twist's time unit)."""
+        if twist.shape == (1, 6):  # a node's camera: the product twist * dt on Python floats, the same values
+            return PlatformState(state.T_wc @ se3_exp_one([c * dt for c in twist[0].tolist()])), None
         return PlatformState(state.T_wc @ se3_exp(twist * dt)), None
 
 

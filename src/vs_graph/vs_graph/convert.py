@@ -129,25 +129,29 @@ def point_arrays(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 # --- poses ----------------------------------------------------------------------------------------
 
-def quaternion_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix R (3, 3) (Shepperd's method)."""
-    R = np.asarray(R, dtype=float)
-    trace = R[0, 0] + R[1, 1] + R[2, 2]
+def quaternion_from_matrix(R) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix R (3, 3) (Shepperd's method), on Python
+    floats; R may also be given as rows of floats, and as a pose's rows (4 of 4: its rotation is read)."""
+    rows = R.tolist() if isinstance(R, np.ndarray) else R
+    (r00, r01, r02, *_), (r10, r11, r12, *_), (r20, r21, r22, *_) = rows[:3]
+    trace = (r00 + r11) + r22
     if trace > 0.0:
         s = 2.0 * math.sqrt(1.0 + trace)
-        q = ((R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4.0)
+        q = ((r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s, s / 4.0)
     else:
-        i = int(np.argmax([R[0, 0], R[1, 1], R[2, 2]]))
+        M = ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))
+        i = int(np.argmax([r00, r11, r22]))
         j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 0.0))
+        s = 2.0 * math.sqrt(max(((1.0 + M[i][i]) - M[j][j]) - M[k][k], 0.0))
         v = [0.0, 0.0, 0.0]
         v[i] = s / 4.0
-        v[j] = (R[j, i] + R[i, j]) / s
-        v[k] = (R[k, i] + R[i, k]) / s
-        q = (v[0], v[1], v[2], (R[k, j] - R[j, k]) / s)
-    n = math.sqrt(sum(c * c for c in q))
-    sign = -1.0 if q[3] < 0.0 else 1.0
-    return tuple(sign * c / n for c in q)
+        v[j] = (M[j][i] + M[i][j]) / s
+        v[k] = (M[k][i] + M[i][k]) / s
+        q = (v[0], v[1], v[2], (M[k][j] - M[j][k]) / s)
+    x, y, z, w = q
+    n = math.sqrt(((x * x + y * y) + z * z) + w * w)
+    sign = -1.0 if w < 0.0 else 1.0
+    return (sign * x / n, sign * y / n, sign * z / n, sign * w / n)
 
 
 def matrix_from_quaternion(x: float, y: float, z: float, w: float) -> np.ndarray:

@@ -60,21 +60,36 @@ class Features:
 
 
 def encode_features(stamp: int, frame_id: str, episode: int, iteration: int, u, v, depth=()) -> bytes:
-    """u, v, depth: sequences of floats (any shape, flattened) [px, px, m]. Laid out as ``Writer`` would,
-    with the frame's bytes built once (a step's messages are all in one frame)."""
-    parts = [ENCAPSULATION, TIME.pack(*divmod(int(stamp), NS_PER_S)), _frame_bytes(frame_id),
-             _U32X2.pack(episode, iteration)]
+    """u, v, depth: sequences of floats (any shape, flattened) [px, px, m]. Laid out as ``Writer`` would, in
+    one ``struct`` call of the layout of the frame and the three lengths (a node's every message has it)."""
+    u, v, depth = _floats(u), _floats(v), _floats(depth)
+    return _features_struct(frame_id, len(u), len(v), len(depth)).pack(
+        ENCAPSULATION, *divmod(int(stamp), NS_PER_S), _frame_bytes(frame_id), episode, iteration,
+        len(u), *u, len(v), *v, len(depth), *depth)
+
+
+def _floats(values) -> list:
+    """A list of floats stays as it is; anything else (an array of any shape, a tuple) as its flattened
+    float64 values."""
+    if type(values) is list and (not values or type(values[0]) is float):
+        return values
+    return np.ascontiguousarray(values, dtype="<f8").ravel().tolist()
+
+
+@functools.lru_cache(maxsize=64)
+def _features_struct(frame_id: str, *counts: int) -> struct.Struct:
+    """The FeaturePoints layout of ``frame_id`` and the sequences' ``counts``: encapsulation, stamp, frame,
+    episode, iteration, then each sequence's count and (8-aligned) float64 values."""
+    layout = [f"<4s{TIME.format[1:]}{len(_frame_bytes(frame_id))}sII"]
     offset = _frame_end(frame_id) + _U32X2.size
-    for values in (u, v, depth):
-        data = np.ascontiguousarray(values, dtype="<f8").tobytes()
-        parts.append(_U32.pack(len(data) // 8))  # offset is a multiple of 4 here
+    for n in counts:
+        layout.append("I")  # offset is a multiple of 4 here
         offset += 4
-        if data:
+        if n:
             pad = -offset % 8
-            parts.append(_PAD[pad])
-            parts.append(data)
-            offset += pad + len(data)
-    return b"".join(parts)
+            layout.append(f"{pad}x{n}d")
+            offset += pad + 8 * n
+    return struct.Struct("".join(layout))
 
 
 _PAD = [bytes(n) for n in range(8)]
@@ -148,8 +163,14 @@ decode_clock = stamp_of
 
 def encode_pose(stamp: int, frame_id: str, position, quaternion) -> bytes:
     """position (x, y, z) [m], quaternion (x, y, z, w)."""
-    return b"".join((ENCAPSULATION, TIME.pack(*divmod(int(stamp), NS_PER_S)), _frame_bytes(frame_id),
-                     _PAD[-_frame_end(frame_id) % 8], _VEC7.pack(*position, *quaternion)))
+    return _pose_struct(frame_id).pack(ENCAPSULATION, *divmod(int(stamp), NS_PER_S), _frame_bytes(frame_id),
+                                       *position, *quaternion)
+
+
+@functools.lru_cache(maxsize=64)
+def _pose_struct(frame_id: str) -> struct.Struct:
+    """The PoseStamped layout of ``frame_id``: encapsulation, stamp, frame, padding to 8, the 7 float64."""
+    return struct.Struct(f"<4s{TIME.format[1:]}{len(_frame_bytes(frame_id))}s{-_frame_end(frame_id) % 8}x7d")
 
 
 def decode_pose(data: bytes) -> tuple[int, str, tuple, tuple]:
@@ -272,18 +293,18 @@ def decode_joint_state(data: bytes) -> tuple[int, tuple[str, ...], np.ndarray, n
 
 # --- visualization_msgs/MarkerArray --------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class Lines:
+class Lines(NamedTuple):
     """One line marker of a MarkerArray: namespace ``ns`` and ``id`` (RViz replaces a marker of the same
     pair), ``kind`` LINE_STRIP (4) or LINE_LIST (5), ``width`` [m], ``rgba`` (4,) in [0, 1], ``points``
-    (P, 3) [m] in the array's frame; the pose is the identity."""
+    (P, 3) [m] in the array's frame, or their bytes (float64 x, y, z per point, little endian); the pose is
+    the identity."""
 
     ns: str
     id: int
     kind: int
     width: float
     rgba: tuple
-    points: np.ndarray
+    points: np.ndarray | bytes
 
 
 LINE_STRIP, LINE_LIST = 4, 5
@@ -292,19 +313,36 @@ _I32X3 = struct.Struct("<iii")
 _POSE_SCALE = struct.Struct("<10d")
 _F32X4 = struct.Struct("<4f")
 _DURATION = struct.Struct("<iI")
+_POINT_SIZE = 24
 
 
 def encode_marker_array(stamp: int, frame_id: str, lines: list[Lines], delete_all_first: bool = False) -> bytes:
     """A MarkerArray of ``lines`` (action ADD, identity pose, lifetime 0: kept until replaced), stamped
     ``stamp`` in ``frame_id``; ``delete_all_first``: a DELETEALL marker first (a new episode clears the
     last one's markers)."""
-    w = Writer()
-    w.pack(_U32, len(lines) + bool(delete_all_first))
+    return b"".join(marker_array_parts(stamp, frame_id, lines, delete_all_first))
+
+
+MARKER_PIECES = 7
+"""A marker's pieces in ``marker_array_parts``: padding to 4, stamp, the fields up to the point count, the
+count, padding to 8 (none without points), the points, the fields after them."""
+
+
+def marker_array_parts(stamp: int, frame_id: str, lines: list[Lines], delete_all_first: bool = False) -> list[bytes]:
+    """``encode_marker_array``'s bytes in pieces: the encapsulation, the marker count, then MARKER_PIECES per
+    marker. Only the stamps, the counts and the points depend on more than the frame and the markers'
+    styles (a caller may keep the rest)."""
+    stamp_bytes = TIME.pack(*divmod(int(stamp), NS_PER_S))
+    parts = [ENCAPSULATION, _U32.pack(len(lines) + bool(delete_all_first))]
+    offset = _U32.size  # past the encapsulation, as CDR aligns
     if delete_all_first:
-        _marker(w, stamp, frame_id, "", 0, 0, DELETE_ALL, 0.0, (0.0, 0.0, 0.0, 0.0), np.zeros((0, 3)))
+        offset = _marker(parts, offset, stamp_bytes, frame_id, "", 0, 0, DELETE_ALL, 0.0, (0.0, 0.0, 0.0, 0.0), b"")
     for m in lines:
-        _marker(w, stamp, frame_id, m.ns, m.id, m.kind, 0, m.width, m.rgba, m.points)
-    return w.bytes()
+        points = m.points
+        if type(points) is not bytes:
+            points = np.ascontiguousarray(points, dtype="<f8").reshape(-1, 3).tobytes()
+        offset = _marker(parts, offset, stamp_bytes, frame_id, m.ns, m.id, m.kind, 0, m.width, m.rgba, points)
+    return parts
 
 
 def marker_array_stamp(data: bytes) -> int:
@@ -316,18 +354,16 @@ def marker_array_stamp(data: bytes) -> int:
     return r.header()[0]
 
 
-def _marker(w: Writer, stamp: int, frame_id: str, ns: str, marker_id: int, kind: int, action: int, width: float,
-            rgba, points: np.ndarray) -> None:
-    points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
-    w.align(4)
-    middle, pad, tail = _marker_parts((len(w.buf) - HEADER_SIZE) % 8, frame_id, ns, marker_id, kind, action, width,
-                                      tuple(rgba), points.shape[0] > 0)
-    w.buf += TIME.pack(*divmod(int(stamp), NS_PER_S))
-    w.buf += middle
-    w.buf += _U32.pack(points.shape[0])
-    w.buf += pad
-    w.buf += points.tobytes()
-    w.buf += tail
+def _marker(parts: list, offset: int, stamp_bytes: bytes, frame_id: str, ns: str, marker_id: int, kind: int,
+            action: int, width: float, rgba, points: bytes) -> int:
+    """Append the bytes of one marker that starts at CDR ``offset`` (past the encapsulation) to ``parts``;
+    -> the offset after it."""
+    lead = -offset % 4
+    offset += lead
+    middle, pad, tail = _marker_parts(offset % 8, frame_id, ns, marker_id, kind, action, width, tuple(rgba),
+                                      bool(points))
+    parts += (_PAD[lead], stamp_bytes, middle, _U32.pack(len(points) // _POINT_SIZE), pad, points, tail)
+    return offset + len(stamp_bytes) + len(middle) + _U32.size + len(pad) + len(points) + len(tail)
 
 
 @functools.lru_cache(maxsize=256)

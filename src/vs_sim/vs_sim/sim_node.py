@@ -1,9 +1,10 @@
 """The simulated camera on the arm: integrates the commanded twist, publishes what the camera sees.
 
 Everything is the batch engine's step (vs_core.engine) on a batch of one: the start pose from
-``tasks.start_pose``, measurement k from ``engine.measure`` with ``engine.measurement_noise`` of the
-StartEpisode seed's stream, the motion from ``engine.move``. So a lockstep episode is the batch engine's
-episode. Topics, QoS and the lockstep protocol: docs/node-graph.md.
+``tasks.start_pose``, measurement k from ``engine.measure_floats`` (``engine.measure`` of one camera, on
+Python floats) with ``engine.measurement_noise`` of the StartEpisode seed's stream, the motion from
+``engine.move``. So a lockstep episode is the batch engine's episode. Topics, QoS and the lockstep
+protocol: docs/node-graph.md.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from vs_interfaces.msg import EpisodeInfo, EpisodeProgress, FeaturePoints
 from vs_interfaces.srv import StartEpisode
 
 from vs_core import arm as arm_kinematics
-from vs_core.engine import measure, measurement_noise
+from vs_core.engine import measure_floats, measurement_noise
 from vs_core.platforms import ArmPlatform, Free, PlatformState, camera_link_urdf, make_platform, mount_transform
 from vs_core.noise import check_noise_px
 from vs_core.halt import Halt
@@ -66,8 +67,8 @@ class Episode:
     published_at: float = 0.0
     twist_at: float = 0.0
     progress_at: float = 0.0
-    noise: tuple = (0, np.zeros((0, 0, 2)))
-    """(k0, (K, N, 2) [px]): the pixel noise of measurements k0 .. k0 + K - 1."""
+    noise: tuple = (0, [])
+    """(k0, K lists of N pairs [px]): the pixel noise of measurements k0 .. k0 + K - 1."""
     timings: list = field(default_factory=list)
     """Per lockstep step (s): measurement published -> its twist, -> its progress, both -> next published."""
     running: bool = True
@@ -240,41 +241,43 @@ class SimNode(Node):
     # --- measurements -----------------------------------------------------------------------------
 
     def _publish_measurement(self, stamp: int) -> None:
-        """Measurement k = ep.k of the camera at ep.T, stamped ``stamp`` (the engine's k-th observation)."""
+        """Measurement k = ep.k of the camera at ep.T, stamped ``stamp`` (the engine's k-th observation, on
+        Python floats: ``measure_floats``)."""
         ep = self.episode
-        T = ep.state.T_wc
-        m = measure(self.scene, T, self._noise(ep, ep.k))
+        T = ep.state.T_wc[0].tolist()
+        u, v, u_noisy, v_noisy, z = measure_floats(self.scene, T, self._noise(ep, ep.k))
         ep.stamp, ep.twist = stamp, None
         frame, episode = self.cfg["camera_frame"], ep.info.episode
-        z = m.z_true[0]
-        messages = [(pub, wire.encode_features(stamp, frame, episode, ep.k, *self.camera.from_core(f[0]), z))
-                    for pub, f in ((self._features_pub, m.f_measured), (self._true_pub, m.f_true))]
+        # The simulator's intrinsics are the core's (fx = fy = focal_px, no offset): image coordinates are
+        # the core's features.
+        messages = [(self._features_pub, wire.encode_features(stamp, frame, episode, ep.k, u_noisy, v_noisy, z))]
         if self.lockstep:  # after the features, so that the controller starts at once (it stamps with theirs)
             self._clock_ns = stamp
-            messages.insert(1, (self._clock_pub, wire.encode_clock(stamp)))
-        T = T[0]
-        messages.append((self._pose_pub, wire.encode_pose(stamp, self.cfg["world_frame"], T[:3, 3].tolist(),
-                                                          quaternion_from_matrix(T[:3, :3]))))
+            messages.append((self._clock_pub, wire.encode_clock(stamp)))
+        messages.append((self._true_pub, wire.encode_features(stamp, frame, episode, ep.k, u, v, z)))
+        centre = (T[0][3], T[1][3], T[2][3])
+        messages.append((self._pose_pub, wire.encode_pose(stamp, self.cfg["world_frame"], centre,
+                                                          quaternion_from_matrix(T))))
         arm_points = None
         if self._joints_pub is not None:
             q = ep.state.q[0]
             messages.append((self._joints_pub, wire.encode_joint_state(stamp, "", self.platform.arm.joint_names, q)))
-            arm_points = np.concatenate([arm_kinematics.link_origins(self.platform.arm, q[None])[0], T[None, :3, 3]])
-        ep.path.add(T[:3, 3])
+            arm_points = np.concatenate([arm_kinematics.link_origins(self.platform.arm, q[None])[0], [centre]])
+        ep.path.add(centre)
         messages.append((self._markers_pub, self._scene_encoder.encode(stamp, T, ep.path, arm_points, first=ep.k == 0)))
         ep.recent.append((ep.k, messages))
         self._send(messages)
 
-    def _noise(self, ep: Episode, k: int) -> np.ndarray:
-        """Pixel noise (1, N, 2) [px] of measurement k: ``measurement_noise`` of the episode's stream,
-        drawn for up to NOISE_CHUNK measurements at once (each draw a pure function of seed and k)."""
+    def _noise(self, ep: Episode, k: int) -> list:
+        """Pixel noise of measurement k, N pairs [px]: ``measurement_noise`` of the episode's stream, drawn
+        for up to NOISE_CHUNK measurements at once (each draw a pure function of seed and k)."""
         k0, draws = ep.noise
-        if not k0 <= k < k0 + draws.shape[0]:
+        if not k0 <= k < k0 + len(draws):
             count = max(1, min(NOISE_CHUNK, ep.info.max_iterations + 1 - k))
             draws = measurement_noise(np.repeat(ep.seeds, count), np.repeat(ep.noise_px, count),
                                       np.arange(k, k + count, dtype=np.uint64), self.scene.target_points.shape[0])
-            k0, ep.noise = k, (k, draws)
-        return draws[k - k0:k - k0 + 1]
+            k0, ep.noise = k, (k, draws.tolist())
+        return draws[k - k0]
 
     def _send(self, messages: list) -> None:
         for pub, msg in messages:
