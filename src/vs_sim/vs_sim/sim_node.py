@@ -43,8 +43,9 @@ from vs_sim.scene_markers import CameraPath, SceneEncoder
 SPECS = load_spec("vs_sim", "parameters.yaml")
 RUNNING = "running"
 MAX_TIMINGS = 100_000
-NOISE_CHUNK = 64
-"""Measurements whose noise is drawn in one call (a batch of draws costs about what one costs)."""
+NOISE_CHUNK = 256
+"""Measurements whose noise is drawn in one call (the call's overhead dominates: 256 draws cost about twice
+what 64 do)."""
 
 
 @dataclass
