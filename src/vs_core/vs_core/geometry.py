@@ -132,7 +132,7 @@ def se3_exp_one(xi: list) -> np.ndarray:
     q00, q01, q02 = w0 * w0 - t2, w0 * w1, w0 * w2
     q10, q11, q12 = w1 * w0, w1 * w1 - t2, w1 * w2
     q20, q21, q22 = w2 * w0, w2 * w1, w2 * w2 - t2
-    z = 0.0
+    z = 0.0  # K's diagonal: a * z and b * z as the batch computes them (NaN stays NaN)
     V00, V01, V02 = (1.0 + b * z) + c * q00, (0.0 + b * k01) + c * q01, (0.0 + b * k02) + c * q02
     V10, V11, V12 = (0.0 + b * k10) + c * q10, (1.0 + b * z) + c * q11, (0.0 + b * k12) + c * q12
     V20, V21, V22 = (0.0 + b * k20) + c * q20, (0.0 + b * k21) + c * q21, (1.0 + b * z) + c * q22

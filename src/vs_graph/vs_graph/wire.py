@@ -313,7 +313,8 @@ _I32X3 = struct.Struct("<iii")
 _POSE_SCALE = struct.Struct("<10d")
 _F32X4 = struct.Struct("<4f")
 _DURATION = struct.Struct("<iI")
-_POINT_SIZE = 24
+POINT_BYTES = 24
+"""The bytes of a geometry_msgs/Point (three float64)."""
 
 
 def encode_marker_array(stamp: int, frame_id: str, lines: list[Lines], delete_all_first: bool = False) -> bytes:
@@ -330,8 +331,8 @@ count, padding to 8 (none without points), the points, the fields after them."""
 
 def marker_array_parts(stamp: int, frame_id: str, lines: list[Lines], delete_all_first: bool = False) -> list[bytes]:
     """``encode_marker_array``'s bytes in pieces: the encapsulation, the marker count, then MARKER_PIECES per
-    marker. Only the stamps, the counts and the points depend on more than the frame and the markers'
-    styles (a caller may keep the rest)."""
+    marker. Given which markers have points, only the stamps, the counts and the points depend on more than
+    the frame and the markers' styles (a caller may keep the rest: points take multiples of 8 bytes)."""
     stamp_bytes = TIME.pack(*divmod(int(stamp), NS_PER_S))
     parts = [ENCAPSULATION, _U32.pack(len(lines) + bool(delete_all_first))]
     offset = _U32.size  # past the encapsulation, as CDR aligns
@@ -362,7 +363,7 @@ def _marker(parts: list, offset: int, stamp_bytes: bytes, frame_id: str, ns: str
     offset += lead
     middle, pad, tail = _marker_parts(offset % 8, frame_id, ns, marker_id, kind, action, width, tuple(rgba),
                                       bool(points))
-    parts += (_PAD[lead], stamp_bytes, middle, _U32.pack(len(points) // _POINT_SIZE), pad, points, tail)
+    parts += (_PAD[lead], stamp_bytes, middle, _U32.pack(len(points) // POINT_BYTES), pad, points, tail)
     return offset + len(stamp_bytes) + len(middle) + _U32.size + len(pad) + len(points) + len(tail)
 
 

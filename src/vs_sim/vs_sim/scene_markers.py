@@ -79,7 +79,6 @@ class CameraPath:
 
 
 _U32 = struct.Struct("<I")
-_POINT_BYTES = 24
 
 
 def _piece(marker: int, piece: int) -> int:
@@ -147,18 +146,18 @@ class SceneEncoder:
         target, frustum_at, path_at, arm_at = _STAMPS
         parts[target] = parts[frustum_at] = parts[path_at] = stamp_bytes = TIME.pack(*divmod(int(stamp), NS_PER_S))
         parts[_POINTS[1]] = frustum
-        parts[_COUNTS[2]] = _U32.pack(len(path_bytes) // _POINT_BYTES)
+        parts[_COUNTS[2]] = _U32.pack(len(path_bytes) // wire.POINT_BYTES)
         parts[_POINTS[2]] = path_bytes
         if arm:
             parts[arm_at] = stamp_bytes
-            parts[_COUNTS[3]] = _U32.pack(len(arm_bytes) // _POINT_BYTES)
+            parts[_COUNTS[3]] = _U32.pack(len(arm_bytes) // wire.POINT_BYTES)
             parts[_POINTS[3]] = arm_bytes
         return b"".join(parts)
 
     def _layout(self, arm: bool) -> list[bytes]:
         """The pieces of a step's array (after the first, a path with points, an arm with points when ``arm``):
         their sizes and alignment do not depend on the point counts (points take multiples of 8 bytes)."""
-        point = bytes(_POINT_BYTES)
+        point = bytes(wire.POINT_BYTES)
         lines = [self._target, wire.Lines("frustum", 0, wire.LINE_LIST, LINE_WIDTH_M, FRUSTUM_RGBA, point * 16),
                  wire.Lines("path", 0, wire.LINE_STRIP, LINE_WIDTH_M, PATH_RGBA, point)]
         if arm:
