@@ -9,6 +9,7 @@ Each test: private rclpy contexts on the test's ROS_DOMAIN_ID, the executor step
 """
 from __future__ import annotations
 
+import contextlib
 import time
 
 import pytest
@@ -38,6 +39,22 @@ def spin_for(executor, seconds: float) -> None:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.01)
+
+
+@contextlib.contextmanager
+def two_nodes(domain_id: int, executor_kind: str):
+    """Nodes a and b of a private context on one executor of ``executor_kind``, destroyed on exit."""
+    with private_context(domain_id) as context:
+        a, b = rclpy.create_node("a", context=context), rclpy.create_node("b", context=context)
+        executor = make_executor(context, executor_kind)
+        for node in (a, b):
+            executor.add_node(node)
+        try:
+            yield a, b, executor
+        finally:
+            executor.shutdown(timeout_sec=1.0)
+            a.destroy_node()
+            b.destroy_node()
 
 
 def text(i: int) -> bytes:
@@ -137,8 +154,7 @@ def test_keep_last_depth_drops_the_oldest_as_dds_would(ros_domain_id):
 
 
 def test_incompatible_and_message_info_routes_stay_on_dds(ros_domain_id):
-    with private_context(ros_domain_id) as context:
-        a, b = rclpy.create_node("a", context=context), rclpy.create_node("b", context=context)
+    with two_nodes(ros_domain_id, "single") as (a, b, executor):
         best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         loose = a.create_publisher(String, "loose", best_effort)
         b.create_subscription(String, "loose", lambda m: None, RELIABLE)  # a reliable reader never matches it
@@ -146,18 +162,13 @@ def test_incompatible_and_message_info_routes_stay_on_dds(ros_domain_id):
         b.create_subscription(String, "with_info", lambda m, info: None, RELIABLE)
         routed = a.create_publisher(String, "routed", RELIABLE)
         b.create_subscription(String, "routed", lambda m: None, RELIABLE)
-        executor = make_executor(context, "single")
         IntraProcess.install([a, b], executor)
         assert [("publish" in p.__dict__) for p in (loose, with_info, routed)] == [False, False, True]
-        executor.shutdown(timeout_sec=1.0)
-        a.destroy_node()
-        b.destroy_node()
 
 
 @pytest.mark.parametrize("executor_kind", ["events", "single"])
 def test_an_exception_in_a_local_callback_reaches_the_spin_loop_not_the_executor(ros_domain_id, executor_kind):
-    with private_context(ros_domain_id) as context:
-        a, b = rclpy.create_node("a", context=context), rclpy.create_node("b", context=context)
+    with two_nodes(ros_domain_id, executor_kind) as (a, b, executor):
         pub = a.create_publisher(String, "chatter", RELIABLE)
         seen = []
 
@@ -167,9 +178,6 @@ def test_an_exception_in_a_local_callback_reaches_the_spin_loop_not_the_executor
                 raise ValueError("the node's bug")
 
         b.create_subscription(String, "chatter", callback, RELIABLE, raw=True)
-        executor = make_executor(context, executor_kind)
-        for node in (a, b):
-            executor.add_node(node)
         intra = IntraProcess.install([a, b], executor)
         until(executor, lambda: pub.get_subscription_count() == 1, "the subscription to match")
         for i in range(4):
@@ -180,32 +188,22 @@ def test_an_exception_in_a_local_callback_reaches_the_spin_loop_not_the_executor
         pub.publish(text(4))
         spin_for(executor, 0.3)
         assert seen == ["message 0", "message 1"]  # nothing after the failure
-        executor.shutdown(timeout_sec=1.0)
-        a.destroy_node()
-        b.destroy_node()
 
 
 @pytest.mark.parametrize("executor_kind", ["events", "single"])
 def test_a_chain_of_local_messages_that_never_ends_leaves_timers_their_turn(ros_domain_id, executor_kind):
-    with private_context(ros_domain_id) as context:
-        a, b = rclpy.create_node("a", context=context), rclpy.create_node("b", context=context)
+    with two_nodes(ros_domain_id, executor_kind) as (a, b, executor):
         ping, pong = a.create_publisher(String, "ping", RELIABLE), b.create_publisher(String, "pong", RELIABLE)
         bounces, ticks = [], []
         b.create_subscription(String, "ping", lambda data: pong.publish(data), RELIABLE, raw=True)
         a.create_subscription(String, "pong", lambda data: (bounces.append(1), ping.publish(data)), RELIABLE, raw=True)
         a.create_timer(0.05, lambda: ticks.append(len(bounces)))
-        executor = make_executor(context, executor_kind)
-        for node in (a, b):
-            executor.add_node(node)
         intra = IntraProcess.install([a, b], executor)
         until(executor, lambda: ping.get_subscription_count() == 1 and pong.get_subscription_count() == 1, "matching")
         ping.publish(text(0))
         until(executor, lambda: len(ticks) >= 3, "three timer ticks")
         assert ticks[0] > 0 and ticks[-1] > ticks[0]  # the chain ran between the ticks, in-process
         assert intra.delivered >= len(bounces) * 2 - 1
-        executor.shutdown(timeout_sec=1.0)
-        a.destroy_node()
-        b.destroy_node()
 
 
 def test_a_latched_topic_goes_in_process_and_a_late_joiner_elsewhere_still_gets_its_last_messages(ros_domain_id):
