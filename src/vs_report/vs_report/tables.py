@@ -65,9 +65,60 @@ def cell_table(results: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
+_CSV_SPECIAL = (",", '"', "\n")  # the csv module's QUOTE_MINIMAL with pandas' "\n" line end
+
+
+def _csv_fields(column: pd.Series) -> list[str] | None:
+    """The CSV text of every value of ``column`` as ``DataFrame.to_csv`` writes it (floats and ints by ``repr``,
+    the shortest round trip, NaN and missing strings empty, a string with a comma, a quote or a newline quoted),
+    each distinct value formatted once; None for a dtype this does not cover (bool, dates, categories, mixed)."""
+    values = column.to_numpy()
+    if values.dtype.kind in "fiu" and values.dtype.itemsize == 8:
+        # Distinct by bit pattern, so -0.0 and 0.0 (equal as floats) keep their own text.
+        bits, where = np.unique(values.view(np.int64), return_inverse=True)
+        distinct = bits.view(values.dtype).tolist()
+        text = ["" if v != v else repr(v) for v in distinct]
+        return [text[i] for i in where.tolist()]
+    if values.dtype.kind in "OTU":
+        out = []
+        for v in column.to_numpy(dtype=object, na_value=None).tolist():
+            if v is None:
+                out.append("")
+            elif not isinstance(v, str):
+                return None
+            elif any(c in v for c in _CSV_SPECIAL):
+                out.append('"' + v.replace('"', '""') + '"')
+            else:
+                out.append(v)
+        return out
+    return None
+
+
+def csv_text(df: pd.DataFrame) -> str:
+    """``df.to_csv(index=False)``, the same text, several times faster on a results table (the sweep writes
+    one of 332,028 rows): each column's distinct numbers are formatted once. Falls back to pandas for what
+    ``_csv_fields`` does not cover, for column names that would need quoting and for a single column (where
+    pandas quotes an empty field)."""
+    names = [str(c) for c in df.columns]
+    if len(names) < 2 or any(not isinstance(c, str) or any(ch in c for ch in _CSV_SPECIAL) or c == ""
+                             for c in df.columns):
+        return df.to_csv(index=False)
+    columns = []
+    for c in df.columns:
+        fields = _csv_fields(df[c])
+        if fields is None:
+            return df.to_csv(index=False)
+        columns.append(fields)
+    lines = [",".join(names)]
+    lines += map(",".join, zip(*columns))
+    lines.append("")
+    return "\n".join(lines)
+
+
 def write_table(df: pd.DataFrame, out: Path, stem: str) -> list[Path]:
     """``out/stem.parquet`` and ``out/stem.csv``, each written atomically. CSV floats are written in
-    their shortest round-trip form (``repr``), so the CSV holds the same numbers as the Parquet."""
+    their shortest round-trip form (``repr``), so the CSV holds the same numbers as the Parquet; the CSV's
+    text is ``DataFrame.to_csv``'s (``csv_text``)."""
     paths = []
     for suffix in (".parquet", ".csv"):
         final = Path(out) / f"{stem}{suffix}"
@@ -75,7 +126,8 @@ def write_table(df: pd.DataFrame, out: Path, stem: str) -> list[Path]:
         if suffix == ".parquet":
             df.to_parquet(tmp, index=False)
         else:
-            df.to_csv(tmp, index=False)
+            with open(tmp, "w", encoding="utf-8", newline="") as fh:
+                fh.write(csv_text(df))
         os.replace(tmp, final)
         paths.append(final)
     return paths
