@@ -81,3 +81,58 @@ def test_the_command_prints_the_ranking_and_exits_4_when_not_covered(tmp_path, c
     assert cli.main(argv + ["--platform", "arm"]) == cli.NOT_COVERED
     assert "not covered" in capsys.readouterr().out
     assert cli.main(argv[:-1] + [str(tmp_path / "missing")]) == 2
+
+
+def _choice_by_rank(results, task, depth="true", platform="camera"):
+    """The choice table built cell by cell from ``rank`` (what ``choice_table`` computes from one grouping)."""
+    rows = results[(results["task"] == task) & (results["depth_mode"] == depth)]
+    body, previous = [], {}
+    for value in sorted(set(rows["value"])):
+        line = [f"{value:g}"]
+        at_value = rows[(rows["value"] - value).abs() <= 1e-9]
+        for n in sorted(set(rows["noise_px"])):
+            at_cell = at_value[(at_value["noise_px"] - n).abs() <= 1e-9]
+            best = recommend.rank(at_cell if len(at_cell) else at_value, task, value, n, depth, platform).rows[0]
+            name = best["method"] + (" (adaptive)" if best.get("gain_schedule") == "adaptive" else "")
+            mark = " (changes)" if n in previous and previous[n] != name else ""
+            previous[n] = name
+            line.append(f"{name} ({best['success_rate']:.0%}, {best['mean_camera_excursion_m']:.2f} m){mark}")
+        body.append(line)
+    return body
+
+
+def _random_results(seed: int) -> pd.DataFrame:
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    n = 3000
+    # values 1e-10 apart (rank's tolerance joins them), noise levels not stored at every value, NaN excursions,
+    # constant and adaptive gains of one method, excursions whose sums depend on their order
+    values = rng.choice([30.0, 40.0, 40.0 + 1e-10, 50.0, 60.0], n)
+    noise = rng.choice([0.0, 0.2, 0.4], n)
+    noise[values == 60.0] = 0.2
+    excursion = rng.lognormal(-2.0, 2.0, n) * 10.0 ** rng.integers(-3, 3, n)
+    excursion[rng.random(n) < 0.05] = np.nan
+    df = pd.DataFrame([episode(m, v, z, h, x, int(k)) for m, v, z, h, x, k in zip(
+        rng.choice(["ibvs", "kd", "pcsh", "2.5d"], n), values, noise,
+        rng.choice(["success", "diverged_retreat", "steady"], n, p=[0.8, 0.1, 0.1]), excursion,
+        rng.integers(1, 300, n))])
+    df.loc[rng.random(n) < 0.2, "gain_schedule"] = "adaptive"
+    return df
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_choice_table_is_ranks_first_method_of_every_cell(seed):
+    results = _random_results(seed)
+    assert recommend.choice_table(results, "t1")[1] == _choice_by_rank(results, "t1")
+    one_schedule = results.assign(gain_schedule="constant")
+    assert recommend.choice_table(one_schedule, "t1")[1] == _choice_by_rank(one_schedule, "t1")
+
+
+def test_each_cells_ranking_from_one_grouping_is_ranks_to_the_bit():
+    results = _random_results(3)
+    results = results[results["value"] != 40.0 + 1e-10]
+    cells = recommend._cell_rankings(results)
+    assert len(cells) == 3 * 3 + 1
+    for (value, noise), ranked in cells.items():
+        assert ranked == recommend.rank(results, "t1", value, noise).rows

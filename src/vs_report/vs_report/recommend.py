@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 import pandas as pd
 
 from vs_core.tasks import TASKS
@@ -113,24 +114,72 @@ def rank(results: pd.DataFrame, task: str, value: float, noise_px: float, depth_
     return Ranking(ranked, notes, True, cell)
 
 
+def _close_to(stored: list[float], value: float) -> list[float]:
+    """The values of ``stored`` within ``rank``'s tolerance (1e-9) of ``value``."""
+    return [v for v in stored if abs(v - value) <= 1e-9]
+
+
+def _mean(values: np.ndarray) -> float:
+    """``Series.mean`` of float ``values`` (1-D): NaN skipped, the others summed by numpy's pairwise sum in their
+    order (pandas' ``nanops.nanmean``, which ``rank`` calls through the group's column), over their count."""
+    missing = np.isnan(values)
+    if missing.any():
+        values = np.where(missing, 0.0, values)
+    return float(values.sum() / float(values.size - np.count_nonzero(missing)))
+
+
+def _cell_rankings(rows: pd.DataFrame) -> dict[tuple, list[dict]]:
+    """``rank(...).rows`` of every (value, noise_px) of ``rows`` (one task, depth mode and platform), keyed by the
+    exact stored floats, from one grouping of the table: per cell its methods (and gain schedules) in order of
+    first appearance, each mean as ``rank`` takes it (the success rate and the mean iterations are exact sums of
+    integers over the count; the excursion ``_mean`` of the group's rows in table order), then ``rank``'s sort."""
+    keys = ["method", "gain_schedule"] if "gain_schedule" in rows.columns else ["method"]
+    success = (rows["halt_reason"] == "success").to_numpy(dtype=bool)
+    excursion = rows["max_camera_excursion_m"].to_numpy(dtype=float)
+    iterations = rows["iterations"].to_numpy()
+    cells: dict[tuple, list[dict]] = {}
+    for key, where in rows.groupby(["value", "noise_px", *keys], sort=False).indices.items():
+        ranked = cells.setdefault((key[0], key[1]), [])
+        n = len(where)
+        ranked.append({"method": key[2], "gain_schedule": key[3] if len(key) > 3 else "constant",
+                       "episodes": n, "success_rate": int(np.count_nonzero(success[where])) / float(n),
+                       "mean_camera_excursion_m": _mean(excursion[where]),
+                       "mean_iterations": int(iterations[where].sum()) / float(n)})
+    for ranked in cells.values():
+        ranked.sort(key=lambda r: (-r["success_rate"], r["mean_camera_excursion_m"], r["mean_iterations"], r["method"]))
+        if len({r["gain_schedule"] for r in ranked}) == 1:
+            for r in ranked:
+                r.pop("gain_schedule")
+    return cells
+
+
 def choice_table(results: pd.DataFrame, task: str, depth_mode: str = "true",
                  platform: str = DEFAULT_PLATFORM) -> tuple[list[str], list[list[str]]]:
     """The best method of every stored (value, noise) of ``task``, as (header, rows) of a table: one row per
     value, one column per noise level, each cell ``method (success %, excursion m)``; a cell whose choice
-    differs from the row above is marked ``(changes)``. Empty rows when nothing is stored."""
+    differs from the row above is marked ``(changes)``. Empty rows when nothing is stored. Each cell is
+    ``rank``'s first method: from one grouping of the table (``_cell_rankings``) where the cell's value and
+    noise are the only stored ones within rank's tolerance, else by ``rank`` itself."""
     platform = platform_name(platform)
     rows = results[(results["task"] == task) & (results["depth_mode"] == depth_mode)
                    & (platform_of(results) == platform).to_numpy()]
     noises = sorted(set(rows["noise_px"].astype(float)))
+    values = sorted(set(rows["value"].astype(float)))
     header = [f"{task} value [{TASKS[task].unit}]"] + [f"noise {n:g} px" for n in noises]
+    cells = _cell_rankings(rows) if len(rows) else {}
     body, previous = [], {}
-    for value in sorted(set(rows["value"].astype(float))):
+    for value in values:
         line = [f"{value:g}"]
-        # rank's own selection of the value, once per value rather than once per cell (the same rows)
-        at_value = rows[(rows["value"] - value).abs() <= 1e-9]
+        alone = _close_to(values, value) == [value]
+        at_value = None
         for n in noises:
-            at_cell = at_value[(at_value["noise_px"] - n).abs() <= 1e-9]
-            best = rank(at_cell if len(at_cell) else at_value, task, value, n, depth_mode, platform).rows[0]
+            ranked = cells.get((value, n)) if alone and _close_to(noises, n) == [n] else None
+            if ranked is None:  # rank's own selection: rows of several stored floats, or none at this noise
+                if at_value is None:
+                    at_value = rows[(rows["value"] - value).abs() <= 1e-9]
+                at_cell = at_value[(at_value["noise_px"] - n).abs() <= 1e-9]
+                ranked = rank(at_cell if len(at_cell) else at_value, task, value, n, depth_mode, platform).rows
+            best = ranked[0]
             name = best["method"] + (" (adaptive)" if best.get("gain_schedule") == "adaptive" else "")
             mark = " (changes)" if n in previous and previous[n] != name else ""
             previous[n] = name
