@@ -181,8 +181,11 @@ def test_report_command_rebuilds_the_same_report_from_the_stored_results_alone(b
     assert without_stamp((built / "report.md").read_text()) == without_stamp(before)
     assert (built / "report.html").exists()
     assert stored_files() == data  # nothing stored was written, added or removed
+    drawn = {p.relative_to(built): p.read_bytes() for p in (built / report.FIGURES).rglob("*.png")}
     assert report_cli(built, "--workers", "1", "--no-progress")[0] == 0
     assert without_stamp((built / "report.md").read_text()) == without_stamp(before)
+    # in this process, figure by figure, the same PNGs as on the pool (which draws the ablations' last)
+    assert {p.relative_to(built): p.read_bytes() for p in (built / report.FIGURES).rglob("*.png")} == drawn
 
 
 @pytest.mark.system

@@ -78,21 +78,35 @@ class Ablations:
     missing: list[str]
 
 
-def load_ablations(out: Path, setup: SweepSetup, failing: list[claims.Finding]) -> Ablations:
+def _ablation_findings(job: tuple[Path, tuple[str, ...]]) -> list[tuple[str, tuple]]:
+    """The claims ``ids`` evaluated on the ablation stored in ``where`` as (claim id, checks); top-level for process
+    pools (a claim's checks are closures: the claims travel by id)."""
+    where, ids = job
+    by_id = {c.id: c for c in claims.CLAIMS}
+    evaluated = claims.evaluate(tables.cell_table(tables.read_results(where)), [by_id[i] for i in ids])
+    return [(f.claim.id, f.checks) for f in evaluated]
+
+
+def load_ablations(out: Path, setup: SweepSetup, failing: list[claims.Finding], evaluated=None) -> Ablations:
     """The stored ablation results of ``out``, with the ``failing`` claims evaluated on each; not those that
-    change the platform (the claims stay judged on the sweep's: they are "On a real arm")."""
-    found, missing = [], []
-    for name in setup.ablations:
-        if name in setup.platform_ablations:
-            continue
-        where = Path(out) / ABLATIONS / name
-        info = AblationInfo.read(where)
-        if info is None:
-            missing.append(name)
-            continue
-        evaluated = claims.evaluate(tables.cell_table(tables.read_results(where)), [f.claim for f in failing])
-        found.append(AblationResult(info, {f.claim.id: f for f in evaluated}))
+    change the platform (the claims stay judged on the sweep's: they are "On a real arm"). ``evaluated``: the
+    answers of ``_ablation_findings`` to ``_ablation_jobs(out, setup, failing)`` in their order, when they ran
+    elsewhere (``build``: on its process pool); else they run here."""
+    jobs = _ablation_jobs(out, setup, failing)
+    missing = [name for name in setup.ablations if name not in setup.platform_ablations
+               and AblationInfo.read(Path(out) / ABLATIONS / name) is None]
+    by_id = {f.claim.id: f.claim for f in failing}
+    answers = map(_ablation_findings, jobs) if evaluated is None else evaluated
+    found = [AblationResult(AblationInfo.read(where), {i: claims.Finding(by_id[i], checks) for i, checks in answer})
+             for (where, _), answer in zip(jobs, answers, strict=True)]
     return Ablations(found, missing)
+
+
+def _ablation_jobs(out: Path, setup: SweepSetup, failing: list[claims.Finding]) -> list[tuple[Path, tuple[str, ...]]]:
+    """``_ablation_findings``' jobs of ``load_ablations``, in its order: the stored ablations of the claims."""
+    ids = tuple(f.claim.id for f in failing)
+    return [(Path(out) / ABLATIONS / name, ids) for name in setup.ablations
+            if name not in setup.platform_ablations and AblationInfo.read(Path(out) / ABLATIONS / name) is not None]
 
 
 def shown_dir(path: Path | str, placeholder: str = "DIR") -> str:
@@ -186,6 +200,33 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+LATE_FIGURES = ("checks", "ablation")
+"""The figure kinds that need the ablations' findings (``build`` renders the others while it evaluates those)."""
+
+
+def _pool(workers: int, n_jobs: int):
+    """A spawn-context process pool of ``min(workers, n_jobs)`` (spawn, not fork: the calling process may have
+    loaded rclpy, the graph engine, and fork after it hangs), or None for ``workers`` <= 1 or a single job."""
+    if workers <= 1 or n_jobs <= 1:
+        return None
+    return multiprocessing.get_context("spawn").Pool(min(workers, n_jobs), initializer=_ignore_sigint)
+
+
+def _clear_figures(dest: Path) -> None:
+    fig_dir = dest / FIGURES
+    shutil.rmtree(fig_dir, ignore_errors=True)
+    fig_dir.mkdir(parents=True)
+
+
+def _collect(results, progress) -> list[list[figures.Figure]]:
+    done = []
+    for figs in results:
+        done.append([dataclasses.replace(f, path=f"{FIGURES}/{f.path}") for f in figs])
+        if progress is not None:
+            progress.update(1)
+    return done
+
+
 def render_figures(dest: Path, jobs: list[tuple], workers: int, bar=None, compact: bool = False) \
         -> list[list[figures.Figure]]:
     """Render ``jobs`` (``figures.render``) into ``dest/figures``, emptied first, in order, on a process pool
@@ -193,21 +234,11 @@ def render_figures(dest: Path, jobs: list[tuple], workers: int, bar=None, compac
 
     bar: ``bar(total)`` gives a context manager with ``update(n)`` (e.g. a tqdm bar), told of each job done.
     """
-    fig_dir = dest / FIGURES
-    shutil.rmtree(fig_dir, ignore_errors=True)
-    fig_dir.mkdir(parents=True)
-    done = []
-    parallel = workers > 1 and len(jobs) > 1
+    _clear_figures(dest)
     render = functools.partial(figures.render, compact=compact)
-    # spawn, not fork: the calling process may have loaded rclpy (the graph engine), and fork after it hangs.
-    pool = multiprocessing.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_ignore_sigint) \
-        if parallel else nullcontext()
-    with pool, (bar(len(jobs)) if bar else nullcontext()) as progress:
-        for figs in (pool.imap(render, jobs) if parallel else map(render, jobs)):
-            done.append([dataclasses.replace(f, path=f"{FIGURES}/{f.path}") for f in figs])
-            if progress is not None:
-                progress.update(1)
-    return done
+    pool = _pool(workers, len(jobs))
+    with pool or nullcontext(), (bar(len(jobs)) if bar else nullcontext()) as progress:
+        return _collect(pool.imap(render, jobs) if pool else map(render, jobs), progress)
 
 
 # --- the findings -----------------------------------------------------------------------------------
@@ -707,12 +738,29 @@ def build(out: Path | str, *, publish: Path | str | None = None, workers: int | 
         tables.write_table(cells, out, tables.CELLS)
     findings = claims.evaluate(cells)
     failing = claims.failing(findings)
-    stored = load_ablations(out, cfg, failing) if failing else Ablations([], [])
     on_arm = arm_report.load(out, cfg, results)
     start = time.perf_counter()
-    jobs, unstored, unstored_depth = _figure_jobs(target, cfg, cells, results, findings, stored.results, on_arm)
     target.dest.mkdir(parents=True, exist_ok=True)
-    rendered = list(zip(render_figures(target.dest, jobs, workers, bar, compact=target.published), jobs))
+    _clear_figures(target.dest)
+    render = functools.partial(figures.render, compact=target.published)
+    # On one pool: the ablations' evaluations first, then the figures that need none of them while those run,
+    # then the ones that do (LATE_FIGURES); each figure is the same whichever process draws it and when.
+    early, _, _ = _figure_jobs(target, cfg, cells, results, findings, [], on_arm)
+    early = [j for j in early if j[0] not in LATE_FIGURES]
+    n_ablations = len([a for a in cfg.ablations if a not in cfg.platform_ablations]) if failing else 0
+    pool = _pool(workers, len(early) + n_ablations + 1)
+    with pool or nullcontext():
+        evaluations = pool.imap(_ablation_findings, _ablation_jobs(out, cfg, failing)) if pool and failing else None
+        drawing = pool.imap(render, early) if pool else None
+        stored = load_ablations(out, cfg, failing, evaluations) if failing else Ablations([], [])
+        jobs, unstored, unstored_depth = _figure_jobs(target, cfg, cells, results, findings, stored.results, on_arm)
+        late = [j for j in jobs if j[0] in LATE_FIGURES]
+        with (bar(len(jobs)) if bar else nullcontext()) as progress:
+            drawn_late = _collect(pool.imap(render, late) if pool else map(render, late), progress)
+            drawn_early = _collect(drawing if pool else map(render, early), progress)
+    by_job = iter(drawn_early)
+    by_late = iter(drawn_late)
+    rendered = [(next(by_late) if j[0] in LATE_FIGURES else next(by_job), j) for j in jobs]
     log(f"figures: {sum(len(f) for f, _ in rendered)} in {time.perf_counter() - start:.1f} s")
     blocks, atlas_blocks = compose(target, cfg, results, findings, stored, rendered, unstored, unstored_depth, on_arm,
                                    tables.read_by_platform(out))
