@@ -288,3 +288,24 @@ def test_chunks_of_several_sweeps_on_one_pool_give_each_sweeps_rows(tmp_path):
         expected = pd.DataFrame(batch.run_episodes(cfg.episodes(), cfg.base_seed), columns=list(RESULT_COLUMNS))
         pd.testing.assert_frame_equal(run.results, expected, check_dtype=False)
         assert run.episodes_run == len(cfg.episodes())
+
+
+def test_on_finish_gets_each_sweeps_merged_table_once_and_its_errors_are_raised(tmp_path):
+    # A sweep stored already (nothing to run) and one that runs, on one executor: each finished sweep's table
+    # is handed over once, the one run() returns; an exception of on_finish ends run_sweeps with it.
+    a, b = config(trials=2), config(methods=["pcsh"], trials=3)
+    sweep.run_sweep(a, tmp_path / "a", workers=1, progress=False, log=quiet)
+    calls = []
+    runs = sweep.run_sweeps([sweep.SweepSpec(a, tmp_path / "a"), sweep.SweepSpec(b, tmp_path / "b")], workers=1,
+                            chunk_size=7, progress=False, log=quiet, on_finish=lambda k, t: calls.append((k, t)))
+    assert sorted(k for k, _ in calls) == [0, 1]
+    for k, table in calls:
+        pd.testing.assert_frame_equal(table, runs[k].results)
+    assert runs[0].episodes_run == 0 and runs[1].episodes_run == len(b.episodes())
+
+    def fails(k, table):
+        raise OSError(f"disk full writing sweep {k}")
+
+    with pytest.raises(OSError, match="disk full writing sweep 0"):
+        sweep.run_sweeps([sweep.SweepSpec(config(trials=1), tmp_path / "c")], workers=1, progress=False, log=quiet,
+                         on_finish=fails)

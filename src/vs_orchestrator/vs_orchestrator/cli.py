@@ -17,6 +17,7 @@ import platform
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -386,17 +387,22 @@ def cmd_sweep(args) -> int:
                           progress=_progress(args), restart=args.restart, gains_path=gains_path, **engine)
     (out / "config.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     (out / VERSIONS).write_text(json.dumps(_versions(gains_path), indent=2) + "\n")
-    cells = tables.write_results(out, run.results)
-    print(tables.summary_text(run.results))
-    print(f"{len(run.results)} episodes -> {out / 'results.parquet'}, {out / 'results.csv'} "
-          f"({run.episodes_run} run now in {run.elapsed_s:.1f} s, {run.episodes_resumed} resumed)")
-    sweep.record_trajectories(cfg, out, run.results, gains_path)
-    if cfg.ablations and not args.no_ablations:
-        start = time.perf_counter()
-        sweep.run_ablations(cfg, out, run.results, workers=args.workers, scheduler=args.scheduler,
-                            progress=_progress(args), gains_path=gains_path, restart=args.restart, cells=cells,
-                            borrow=not graph)
-        print(f"ablations: {len(cfg.ablations)} in {time.perf_counter() - start:.1f} s")
+    cells = tables.cell_table(run.results)
+    # The tables are written on a thread of their own while the ablations run (nothing before the report reads them).
+    with ThreadPoolExecutor(1, thread_name_prefix="write-results") as writer:
+        written = writer.submit(lambda: [tables.write_table(run.results, out, tables.RESULTS),
+                                         tables.write_table(cells, out, tables.CELLS)])
+        print(tables.summary_text(run.results))
+        print(f"{len(run.results)} episodes -> {out / 'results.parquet'}, {out / 'results.csv'} "
+              f"({run.episodes_run} run now in {run.elapsed_s:.1f} s, {run.episodes_resumed} resumed)")
+        sweep.record_trajectories(cfg, out, run.results, gains_path)
+        if cfg.ablations and not args.no_ablations:
+            start = time.perf_counter()
+            sweep.run_ablations(cfg, out, run.results, workers=args.workers, scheduler=args.scheduler,
+                                progress=_progress(args), gains_path=gains_path, restart=args.restart, cells=cells,
+                                borrow=not graph)
+            print(f"ablations: {len(cfg.ablations)} in {time.perf_counter() - start:.1f} s")
+        written.result()
     if not args.no_report:
         path = report.build(out, workers=args.workers, bar=_figure_bar(args))
         print(f"report -> {path}, {path.with_suffix('.html')}")

@@ -463,11 +463,14 @@ def run_sweeps(
     runner: Callable = batch.run_episodes,
     log: Callable[[str], None] = print,
     desc: str | None = None,
+    on_finish: Callable[[int, "pd.DataFrame"], None] | None = None,
 ) -> list[SweepRun]:
     """``run_sweep`` of several sweeps, each into its own store, their chunks on one executor (one process
     pool for all: no pool start-up per sweep, and no worker idle at a sweep's end while another's chunks
     wait); the merged tables in ``specs`` order. With a ``cost`` the chunks run most costly first (which
-    chunk runs when changes no row: module docstring)."""
+    chunk runs when changes no row: module docstring). ``on_finish(k, table)``: called with the merged table of
+    ``specs[k]`` as soon as its last chunk is stored, on a thread of its own while the other sweeps' chunks
+    run (e.g. to write its tables); all calls have returned when this does, and an exception of one is raised."""
     if workers is not None and workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     workers = int(workers or os.cpu_count() or 1)
@@ -500,26 +503,43 @@ def run_sweeps(
                              "chunk_size": p.size, "finished": p.done + p.n_run == p.n_episodes,
                              "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
 
-    try:
-        with _sigterm_raises(), bar, contextlib.closing(executor(jobs, workers, run_tagged)) as results:
-            for k, indices, rows in results:
-                p = pending[k]
-                p.store.write(indices, rows)
-                p.n_run += len(indices)
-                bar.update(len(indices))
-                left[k] -= 1
-                if not left[k]:
+    def merged(k: int) -> "pd.DataFrame":
+        table = pending[k].store.merge(pending[k].n_episodes)
+        if on_finish is not None:
+            on_finish(k, table)
+        return table
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    finished: dict[int, object] = {}  # k -> the future of merged(k)
+    with ThreadPoolExecutor(1, thread_name_prefix="sweep-finish") as finisher:
+        for k in range(len(pending)):
+            if not left[k]:  # nothing to run: stored already
+                finished[k] = finisher.submit(merged, k)
+        try:
+            with _sigterm_raises(), bar, contextlib.closing(executor(jobs, workers, run_tagged)) as results:
+                for k, indices, rows in results:
+                    p = pending[k]
+                    p.store.write(indices, rows)
+                    p.n_run += len(indices)
+                    bar.update(len(indices))
+                    left[k] -= 1
+                    if not left[k]:
+                        finish(p)
+                        finished[k] = finisher.submit(merged, k)
+        except KeyboardInterrupt:
+            for future in finished.values():
+                future.cancel()
+            raise SweepInterrupted(sum(p.done + p.n_run for p in pending), sum(p.n_episodes for p in pending),
+                                   pending[0].store.dir if len(pending) == 1 else Path(pending[0].out).parent) from None
+        finally:
+            for k, p in enumerate(pending):
+                if left[k]:
                     finish(p)
-    except KeyboardInterrupt:
-        raise SweepInterrupted(sum(p.done + p.n_run for p in pending), sum(p.n_episodes for p in pending),
-                               pending[0].store.dir if len(pending) == 1 else Path(pending[0].out).parent) from None
-    finally:
-        for k, p in enumerate(pending):
-            if left[k]:
-                finish(p)
+        merged_tables = [finished[k].result() for k in range(len(pending))]
     elapsed = time.perf_counter() - start
-    return [SweepRun(p.store.merge(p.n_episodes), p.n_run, p.done, p.elapsed_s if p.n_run else elapsed, name)
-            for p in pending]
+    return [SweepRun(table, p.n_run, p.done, p.elapsed_s if p.n_run else elapsed, name)
+            for p, table in zip(pending, merged_tables)]
 
 
 def run_sweep(
@@ -682,11 +702,16 @@ def run_ablations(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", *,
                                f"{where}: the {'grid' if a.whole_grid else 'failing claims'} changed; "
                                "running this ablation afresh"))
         written.append((a, acfg, where, ab_cells, len(episodes)))
-    runs = run_sweeps(specs, workers=workers, scheduler=scheduler, progress=progress, log=log,
-                      desc="ablations") if specs else []
-    for (a, acfg, where, ab_cells, n), run in zip(written, runs):
-        tables.write_results(where, run.results)
+
+    def store_tables(k: int, results: "pd.DataFrame") -> None:
+        # While the other ablations' chunks run (run_sweeps' on_finish).
+        a, acfg, where, ab_cells, n = written[k]
+        tables.write_results(where, results)
         (where / stored.CONFIG).write_text(yaml.safe_dump(acfg.to_dict(), sort_keys=False))
         stored.AblationInfo(a.name, a.describe(cfg.scene), a.change(cfg.scene) or a.describe(cfg.scene),
                             tuple(ab_cells), n, acfg.platform.kind if a.whole_grid else None).write(where)
+
+    if specs:
+        run_sweeps(specs, workers=workers, scheduler=scheduler, progress=progress, log=log, desc="ablations",
+                   on_finish=store_tables)
     return pairs
