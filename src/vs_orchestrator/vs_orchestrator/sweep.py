@@ -645,7 +645,7 @@ def borrowed_rows(results: "pd.DataFrame", episodes: Sequence[Episode], methods:
     ``episodes`` (``SweepSpec.borrowed``)."""
     import pandas as pd
 
-    key = operator.attrgetter(*EPISODE_KEYS)  # dataclasses.astuple, without its deep copies (5 s a grid)
+    key = operator.attrgetter(*EPISODE_KEYS)  # dataclasses.astuple without its deep copies (seconds a grid)
     wanted = pd.DataFrame([(*key(e), i) for i, e in enumerate(episodes) if e.method in methods],
                           columns=[*EPISODE_KEYS, "episode"])
     if wanted.empty:
@@ -705,41 +705,15 @@ def run_ablations(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", *,
                                "running this ablation afresh"))
         written.append((a, acfg, where, ab_cells, len(episodes)))
 
-    if not specs:
-        return pairs
-    import multiprocessing
-
-    writers, writes = None, []
-    if (workers or os.cpu_count() or 1) > 1:
-        # Each ablation's tables (the CSV text of 67,068 rows is about 1.5 s) on processes of their own: the
-        # last ablations finish together, and one thread writing them all would leave the other core idle.
-        with _single_threaded_children():
-            writers = multiprocessing.get_context("spawn").Pool(min(2, len(specs)), initializer=_worker_init)
-
     def store_tables(k: int, results: "pd.DataFrame") -> None:
         # While the other ablations' chunks run (run_sweeps' on_finish).
         a, acfg, where, ab_cells, n = written[k]
-        if writers is None:
-            tables.write_results(where, results)
-        else:
-            writes.append(writers.apply_async(_write_results, (where, results)))
+        tables.write_results(where, results)
         (where / stored.CONFIG).write_text(yaml.safe_dump(acfg.to_dict(), sort_keys=False))
         stored.AblationInfo(a.name, a.describe(cfg.scene), a.change(cfg.scene) or a.describe(cfg.scene),
                             tuple(ab_cells), n, acfg.platform.kind if a.whole_grid else None).write(where)
 
-    try:
+    if specs:
         run_sweeps(specs, workers=workers, scheduler=scheduler, progress=progress, log=log, desc="ablations",
                    on_finish=store_tables)
-        for write in writes:
-            write.get()  # its exception, if any
-    finally:
-        if writers is not None:
-            writers.terminate()
-            writers.join()
     return pairs
-
-
-def _write_results(where: Path, results: "pd.DataFrame") -> None:
-    from vs_report import tables
-
-    tables.write_results(where, results)
