@@ -13,8 +13,8 @@ noise_px: [0.0, 0.2, 0.4, 0.6, 0.8]
 depth_modes: ["true", goal, initial]
 trials: 100
 max_iterations: 300
-# Variants run by the report on the cells of the claims that do not fully reproduce (fewer trials:
-# the claims read cell means).
+# Variants run on the cells of the claims that do not fully reproduce, on the episodes the claims read (every
+# noise level with true depth, the other depth modes noise-free), with fewer trials: the claims read cell means.
 ablations:
   interaction_goal: {interaction: goal, trials: 20}
   interaction_mean: {interaction: mean, trials: 20}

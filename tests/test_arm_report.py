@@ -293,17 +293,26 @@ def test_recommend_ranks_the_arm_from_the_stored_ablation(tmp_path, capsys):
 
 @pytest.mark.system
 def test_run_ablations_runs_a_platform_ablation_on_the_whole_grid(tmp_path):
-    """With no claim failing on these cells (none is evaluated on one t1 value), the interaction ablation
-    does not run; the arm ablation runs every episode of the grid on the arm."""
-    cfg = parse({**BASE, "methods": ["ibvs", "pcsh"], "tasks": {"t1": [30], "t4": [20]},
-                 "ablations": {"arm": {"platform": "arm"}, "goal": {"interaction": "goal"}}})
+    """The arm ablation runs every episode of the grid on the arm, those the claims do not read too (the noisy
+    ones with goal depth), which the interaction ablation leaves out; with no claim failing, that one does not
+    run at all."""
+    cfg = parse({**BASE, "methods": ["ibvs", "pcsh"], "tasks": {"t1": [30], "t4": [20]}, "noise_px": [0.0, 0.5],
+                 "depth_modes": ["true", "goal"], "ablations": {"arm": {"platform": "arm"}, "goal": {"interaction": "goal"}}})
     results = pd.DataFrame(batch.run_episodes(cfg.episodes(), 0))
     pairs = sweep.run_ablations(cfg, tmp_path, results, workers=1, progress=False, log=lambda _: None)
-    assert pairs == [] and not (tmp_path / stored.ABLATIONS / "goal").exists()
+    goal = tables.read_results(tmp_path / stored.ABLATIONS / "goal")
+    assert pairs and len(goal) == 12 and not ((goal["depth_mode"] == "goal") & (goal["noise_px"] > 0)).any()
     where = tmp_path / stored.ABLATIONS / "arm"
     info = stored.AblationInfo.read(where)
-    assert info.platform == "arm" and info.episodes == len(cfg.episodes()) == 4
+    assert info.platform == "arm" and info.episodes == len(cfg.episodes()) == 16
     assert set(info.pairs) == {("ibvs", "t1"), ("ibvs", "t4"), ("pcsh", "t1"), ("pcsh", "t4")}
     arm_rows = tables.read_results(where)
-    assert len(arm_rows) == 4 and arm_rows["scaled_step_fraction"].notna().all()
+    assert len(arm_rows) == 16 and arm_rows["scaled_step_fraction"].notna().all()
+    assert ((arm_rows["depth_mode"] == "goal") & (arm_rows["noise_px"] > 0)).sum() == 4
     assert stored.SweepSetup.read(where).platform == "arm"
+    # On a grid of one t1 value no claim is evaluated, so none fails: only the arm runs.
+    cfg = parse({**BASE, "ablations": {"arm": {"platform": "arm"}, "goal": {"interaction": "goal"}}})
+    results = pd.DataFrame(batch.run_episodes(cfg.episodes(), 0))
+    assert sweep.run_ablations(cfg, tmp_path / "b", results, workers=1, progress=False, log=lambda _: None) == []
+    assert not (tmp_path / "b" / stored.ABLATIONS / "goal").exists()
+    assert stored.AblationInfo.read(tmp_path / "b" / stored.ABLATIONS / "arm").episodes == 1

@@ -564,6 +564,34 @@ def test_every_claim_on_an_empty_grid_is_not_run():
     assert len(findings) == 29 and {f.verdict for f in findings} == {"not run"}
 
 
+def test_the_claims_read_every_noise_level_with_true_depth_and_the_other_depth_modes_noise_free():
+    # What the ablations run (vs_orchestrator.sweep.run_ablations) rests on this: no other cell reaches a claim.
+    full = table(*(cells("kd", "t4", (20, 40), (0.0, 0.4, 0.8), depth) for depth in DEPTHS))
+    d = claims.Data(full)
+    assert sorted(set(zip(d.cells["depth_mode"], d.cells["noise_px"]))) == \
+        [("goal", 0.0), ("initial", 0.0), ("true", 0.0), ("true", 0.4), ("true", 0.8)]
+    assert [claims.reads(m, n) for m, n in [("true", 0.8), ("goal", 0.0), ("goal", 0.2), ("estimated", 0.4)]] == \
+        [True, True, False, False]
+    assert list(d.surface("kd", "t4", "iterations").columns) == [0.0, 0.4, 0.8]
+    assert list(d.curve("kd", "t4", "iterations", "initial").index) == [20.0, 40.0]
+    with pytest.raises(ValueError, match="noise-free cells of depth mode 'goal'"):
+        d.noise_mean("kd", "t4", "iterations", "goal")
+    with pytest.raises(ValueError, match="do not read depth mode 'goal' at 0.4 px"):
+        d.curve("kd", "t4", "iterations", "goal", noise=0.4)
+
+
+def test_no_finding_depends_on_a_cell_the_claims_do_not_read():
+    # Every known-answer table with the noisy cells of goal and initial depth added, each failing: same checks.
+    for claim_id in sorted(CASES):
+        good, _ = CASES[claim_id]()
+        keys = good[["method", "task", "value"]].drop_duplicates().itertuples(index=False)
+        wild = table(*(cells(m, t, [v], (0.2, 0.8), depth, rates=lambda v, n: {"diverged_fov": 1.0},
+                             iterations=300.0, final_error_px=1e4, max_camera_excursion_m=10.0)
+                       for m, t, v in keys for depth in ("goal", "initial")))
+        both = pd.concat([good, wild], ignore_index=True)
+        assert judge(claim_id, both).checks == judge(claim_id, good).checks, claim_id
+
+
 @pytest.mark.parametrize("claim_id,column", [("7.1a", "max_camera_excursion_m_mean"), ("7.5c", "rate_success"),
                                              ("7.2a", "rate_diverged_fov")])
 def test_a_metric_missing_from_the_cell_table_is_an_error_naming_it_and_the_claim(claim_id, column):

@@ -217,7 +217,11 @@ def test_ablations_rerun_the_cells_of_the_failing_claims_and_resume(tmp_path):
     assert pairs == claims.failing_cells(claims.evaluate(tables.cell_table(results)), cfg.methods, cfg.tasks)
     assert pairs
     where = tmp_path / stored.ABLATIONS / "goal_L"
-    episodes = [e for e in cfg.ablation("goal_L").episodes() if (e.method, e.task) in pairs]
+    # Of those cells' episodes, the ones the claims read: every noise level with true depth, goal depth noise-free.
+    cell_episodes = [e for e in cfg.ablation("goal_L").episodes() if (e.method, e.task) in pairs]
+    episodes = [e for e in cell_episodes if e.depth_mode == "true" or e.noise_px == 0.0]
+    assert {(e.depth_mode, e.noise_px) for e in episodes} == {("true", 0.0), ("true", 0.5), ("goal", 0.0)}
+    assert len(episodes) < len(cell_episodes)
     expected = pd.DataFrame(batch.run_episodes(episodes, cfg.base_seed, cfg.scene, cfg.criteria, "goal"),
                             columns=list(RESULT_COLUMNS))
     pd.testing.assert_frame_equal(tables.read_results(where), expected, check_dtype=False)

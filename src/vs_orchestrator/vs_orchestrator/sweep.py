@@ -670,8 +670,9 @@ def run_ablations(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", *,
                   borrow: bool = True) -> list[tuple[str, str]]:
     """Run (or resume) every ablation of ``cfg`` into ``out/ablations/<name>/``, a results directory of its
     own (tables, ``config.yaml``, ``ablation.json``), on the (method, task) cells of the claims that do
-    not fully reproduce on ``results`` (``vs_report.claims.failing_cells``), all their noise levels and
-    depth modes; returns those cells. With none, stored ablations are removed. An ablation that changes the
+    not fully reproduce on ``results`` (``vs_report.claims.failing_cells``), the episodes of those the claims
+    read (``claims.reads``: every noise level with true depth, the noise-free ones of the other depth modes);
+    returns those cells. With none, stored ablations are removed. An ablation that changes the
     platform (``Ablation.whole_grid``) runs on the whole grid instead, whatever the claims. An ablation runs
     with the sweep's gains (``gains_path``, as ``sweep_gains`` returned it) unless it sets its own;
     ``restart`` discards what the ablations stored, as ``run_sweep``'s does for the sweep.
@@ -694,7 +695,8 @@ def run_ablations(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", *,
             shutil.rmtree(where, ignore_errors=True)
             continue
         acfg = cfg.ablation(a.name)
-        episodes = [e for e in acfg.episodes() if (e.method, e.task) in ab_cells]
+        episodes = [e for e in acfg.episodes() if (e.method, e.task) in ab_cells
+                    and (a.whole_grid or claims.reads(e.depth_mode, e.noise_px))]
         where.mkdir(parents=True, exist_ok=True)
         own = (write_gains(where, a.gains, acfg.methods, Path(out) / "gains.yaml") if a.gains is not None
                else gains_path)

@@ -129,18 +129,37 @@ class Finding:
                 f"short{': first ' if n > 1 else ': '}'{first.condition}' {got}.")
 
 
+READ_DEPTH = "true"
+"""The depth mode whose cells the claims read at every noise level (``READING``)."""
+
+
+def reads(depth_mode: str, noise_px: float) -> bool:
+    """Whether the claims read the cells (and so the episodes) of ``depth_mode`` at ``noise_px`` [px]: every
+    noise level with true depth, the noise-free cells of the other depth modes (``READING``). ``Data`` sees no
+    other cell, so no finding depends on one."""
+    return depth_mode == READ_DEPTH or noise_px == 0.0
+
+
 class Data:
-    """Cell-table access for the claims: curves and surfaces of one (method, task, depth mode)."""
+    """Cell-table access for the claims: curves and surfaces of one (method, task, depth mode), of the cells
+    the claims read (``reads``)."""
 
     def __init__(self, cells: pd.DataFrame):
         missing = [k for k in CELL_KEYS if k not in cells.columns]
         if missing:
             raise ValueError(f"not a cell table: no column(s) {', '.join(missing)}")
-        self.cells = cells
+        self.cells = cells[np.fromiter(map(reads, cells["depth_mode"], cells["noise_px"]), bool, len(cells))]
         self._surfaces: dict[tuple, pd.DataFrame] = {}
 
-    def surface(self, method: str, task: str, metric: str, depth: str = "true", stat: str = "mean") -> pd.DataFrame:
-        """Cell statistic, index task value (ascending), columns noise level [px]."""
+    def surface(self, method: str, task: str, metric: str, depth: str = READ_DEPTH, stat: str = "mean") -> pd.DataFrame:
+        """Cell statistic, index task value (ascending), columns noise level [px]; of true depth only (``reads``:
+        ValueError for another depth mode, whose noise-free ``curve`` is all the claims read of it)."""
+        if depth != READ_DEPTH:
+            raise ValueError(f"the claims read the noise-free cells of depth mode {depth!r} only (claims.reads): "
+                             "its curve, not its surface")
+        return self._surface(method, task, metric, depth, stat)
+
+    def _surface(self, method: str, task: str, metric: str, depth: str, stat: str = "mean") -> pd.DataFrame:
         c = self.cells
         col = metric if metric.startswith("rate_") or metric == "count" else f"{metric}_{stat}"
         if col not in c.columns:
@@ -153,16 +172,20 @@ class Data:
             self._surfaces[key] = sel.pivot(index="value", columns="noise_px", values=col).sort_index().sort_index(axis=1)
         return self._surfaces[key].copy()
 
-    def curve(self, method: str, task: str, metric: str, depth: str = "true", noise: float = 0.0) -> pd.Series:
-        s = self.surface(method, task, metric, depth)
+    def curve(self, method: str, task: str, metric: str, depth: str = READ_DEPTH, noise: float = 0.0) -> pd.Series:
+        """The cell statistic over the task value at one noise level [px] (ValueError for cells the claims do
+        not read, ``reads``)."""
+        if not reads(depth, noise):
+            raise ValueError(f"the claims do not read depth mode {depth!r} at {noise:g} px (claims.reads)")
+        s = self._surface(method, task, metric, depth)
         if noise not in s.columns:
             raise Missing(f"no {method} {task} cells at noise {noise:g} px")
         return s[noise]
 
-    def noise_mean(self, method: str, task: str, metric: str, depth: str = "true") -> pd.Series:
+    def noise_mean(self, method: str, task: str, metric: str, depth: str = READ_DEPTH) -> pd.Series:
         return self.surface(method, task, metric, depth).mean(axis=1)
 
-    def noise_ends(self, method: str, task: str, metric: str, depth: str = "true") -> tuple[float, float, float]:
+    def noise_ends(self, method: str, task: str, metric: str, depth: str = READ_DEPTH) -> tuple[float, float, float]:
         """(highest noise level, value-averaged metric at noise 0, the same at the highest noise)."""
         s = self.surface(method, task, metric, depth)
         if 0.0 not in s.columns or len(s.columns) < 2:

@@ -19,7 +19,7 @@ absolute path.
 
 Ablations are variants of the sweep (interaction matrix, scene, trials, ...: whatever the config lists)
 that the sweep ran on the (method, task) cells of the claims that do not fully reproduce
-(``claims.failing_cells``); the report evaluates those claims again on each variant's data and says, per
+(``claims.failing_cells``), on the episodes the claims read (``claims.reads``); the report evaluates those claims again on each variant's data and says, per
 claim, which variant reproduces it or brings it closer, or what the data show instead. An ablation that
 changes the platform ran on the whole grid: it is not one of those, but the section "On a real arm"
 (``vs_report.arm``), the arm's results next to the free camera's.
@@ -357,7 +357,8 @@ def _ablation_blocks(target: Target, cfg: SweepSetup, findings: list[claims.Find
     pairs = ablations[0].info.pairs
     blocks.append(Para("The same cells as the claims that do not fully reproduce (" +
                        ", ".join(f"{_name(m)} {t}" for m, t in pairs) +
-                       "), all noise levels and depth modes, run again with one modelling choice changed; "
+                       ") run again with one modelling choice changed, on the episodes the claims read (every "
+                       "noise level with true depth, the other depth modes noise-free); "
                        "the gains stay those of the main sweep unless the change is the gains. Each ablation's "
                        "table gives, per claim, the verdict and the checks that hold under the defaults and "
                        "under the ablation; its figure shows the same."))
