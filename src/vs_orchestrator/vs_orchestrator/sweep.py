@@ -703,8 +703,8 @@ def run_ablations(cfg: SweepConfig, out: Path | str, results: "pd.DataFrame", *,
         same = unchanged_methods(cfg, acfg, a.gains is not None) if borrow else ()
         specs.append(SweepSpec(acfg, where, episodes, restart, own, borrowed_rows(results, episodes, same) if same
                                else None, cost,
-                               f"{where}: the {'grid' if a.whole_grid else 'failing claims'} changed; "
-                               "running this ablation afresh"))
+                               f"{where} holds another run of this ablation (its settings, gains or episodes "
+                               f"changed, e.g. the {'grid' if a.whole_grid else 'failing claims'}); running it afresh"))
         written.append((a, acfg, where, ab_cells, len(episodes)))
 
     def store_tables(k: int, results: "pd.DataFrame") -> None:
