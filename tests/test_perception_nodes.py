@@ -18,11 +18,10 @@ from vs_interfaces.msg import DetectorStatus, EpisodeInfo, FeaturePoints
 from vs_core import tasks
 from vs_core.camera import project
 from vs_core.geometry import make_pose
-from vs_core.lens import Distortion
 from vs_core.marker import Marker
 from vs_core.scene import Scene, camera_points
 from vs_graph import contract
-from vs_graph.convert import Intrinsics, fill_pose, stamp_ns, to_stamp
+from vs_graph.convert import fill_pose, stamp_ns, to_stamp
 from vs_graph.image_conversion import array_to_image, image_to_array
 from vs_graph.params import ParameterError
 from vs_perception.detect import DetectionStatus
@@ -209,7 +208,7 @@ def test_images_without_the_target_give_a_status_and_no_features(ros):
 
 def test_waiting_for_camera_info_then_bad_images_are_reported(ros):
     context, executor, nodes = ros
-    detector = _detector(context, executor, nodes)
+    _detector(context, executor, nodes)
     probe = Probe(context, executor, nodes)
     spin_until(executor, lambda: any(s.code == DetectorStatus.WAITING_FOR_CAMERA_INFO for s in probe.statuses))
     probe.connect(probe.image)
@@ -309,7 +308,7 @@ def test_camera_then_detector_give_the_simulators_features(ros):
     """pose -> camera_node -> image -> detector_node -> features, for several poses of the tasks."""
     context, executor, nodes = ros
     camera = _camera(context, executor, nodes)
-    detector = _detector(context, executor, nodes)
+    _detector(context, executor, nodes)
     probe = Probe(context, executor, nodes)
     probe.connect(probe.pose)
     spin_until(executor, lambda: probe.codes(DetectorStatus.WAITING_FOR_IMAGES) and camera.count_subscribers("image") == 2)
