@@ -297,7 +297,8 @@ def test_run_ablations_runs_a_platform_ablation_on_the_whole_grid(tmp_path):
     ones with goal depth), which the interaction ablation leaves out; with no claim failing, that one does not
     run at all."""
     cfg = parse({**BASE, "methods": ["ibvs", "pcsh"], "tasks": {"t1": [30], "t4": [20]}, "noise_px": [0.0, 0.5],
-                 "depth_modes": ["true", "goal"], "ablations": {"arm": {"platform": "arm"}, "goal": {"interaction": "goal"}}})
+                 "depth_modes": ["true", "goal"],
+                 "ablations": {"arm": {"platform": "arm"}, "goal": {"interaction": "goal"}}})
     results = pd.DataFrame(batch.run_episodes(cfg.episodes(), 0))
     pairs = sweep.run_ablations(cfg, tmp_path, results, workers=1, progress=False, log=lambda _: None)
     goal = tables.read_results(tmp_path / stored.ABLATIONS / "goal")

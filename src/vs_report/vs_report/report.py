@@ -19,10 +19,10 @@ absolute path.
 
 Ablations are variants of the sweep (interaction matrix, scene, trials, ...: whatever the config lists)
 that the sweep ran on the (method, task) cells of the claims that do not fully reproduce
-(``claims.failing_cells``), on the episodes the claims read (``claims.reads``); the report evaluates those claims again on each variant's data and says, per
-claim, which variant reproduces it or brings it closer, or what the data show instead. An ablation that
-changes the platform ran on the whole grid: it is not one of those, but the section "On a real arm"
-(``vs_report.arm``), the arm's results next to the free camera's.
+(``claims.failing_cells``), on the episodes the claims read (``claims.reads``); the report evaluates those
+claims again on each variant's data and says, per claim, which variant reproduces it or brings it closer, or
+what the data show instead. An ablation that changes the platform ran on the whole grid: it is not one of
+those, but the section "On a real arm" (``vs_report.arm``), the arm's results next to the free camera's.
 """
 
 from __future__ import annotations
