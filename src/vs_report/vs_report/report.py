@@ -227,20 +227,6 @@ def _collect(results, progress) -> list[list[figures.Figure]]:
     return done
 
 
-def render_figures(dest: Path, jobs: list[tuple], workers: int, bar=None, compact: bool = False) \
-        -> list[list[figures.Figure]]:
-    """Render ``jobs`` (``figures.render``) into ``dest/figures``, emptied first, in order, on a process pool
-    of its own when ``workers`` > 1; ``compact``: small palette PNGs.
-
-    bar: ``bar(total)`` gives a context manager with ``update(n)`` (e.g. a tqdm bar), told of each job done.
-    """
-    _clear_figures(dest)
-    render = functools.partial(figures.render, compact=compact)
-    pool = _pool(workers, len(jobs))
-    with pool or nullcontext(), (bar(len(jobs)) if bar else nullcontext()) as progress:
-        return _collect(pool.imap(render, jobs) if pool else map(render, jobs), progress)
-
-
 # --- the findings -----------------------------------------------------------------------------------
 
 def _name(method: str) -> str:
@@ -727,7 +713,8 @@ def build(out: Path | str, *, publish: Path | str | None = None, workers: int | 
 
     publish: write a compact copy into that directory instead (report.md, figures/; nothing into ``out``),
     ``TooLarge`` when it holds more than ``max_bytes``; workers: processes rendering the figures (default
-    ``os.cpu_count()``; 1 renders in this process); bar: a progress bar for the figures (``render_figures``).
+    ``os.cpu_count()``; 1 renders in this process); bar: ``bar(total)`` gives a context manager with
+    ``update(n)`` (e.g. a tqdm bar), told of each figure job done.
     """
     out = Path(out)
     target = Target(out, Path(publish), True) if publish is not None else Target(out, out, False)
