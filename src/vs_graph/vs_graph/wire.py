@@ -31,7 +31,6 @@ _STAMP_LENGTH = struct.Struct("<iII")
 _STRING_AT = HEADER_SIZE + _STAMP_LENGTH.size
 """Where a header's frame_id text begins."""
 _U32X3 = struct.Struct("<III")
-_U32_STAMP_LENGTH = struct.Struct("<IiII")
 _F64_U32 = struct.Struct("<dI")
 _F64 = struct.Struct("<d")
 _VEC6 = struct.Struct("<6d")
@@ -64,6 +63,24 @@ class Features:
     u: np.ndarray
     v: np.ndarray
     depth: np.ndarray
+
+
+def _header_in_one_pass(data: bytes, at: int = 0) -> tuple[int, str, int] | None:
+    """The std_msgs/Header at CDR offset ``at`` (past the encapsulation) of little-endian CDR ``data``, read in
+    one pass: (stamp [ns], frame id, the offset in ``data`` past the frame id's NUL); None where the bytes hold no
+    whole valid one (a one-pass decoder then reads field by field with ``Reader``, which says what is wrong)."""
+    start = _STRING_AT + at
+    if len(data) < start or data[0] != 0 or data[1] != 1:
+        return None
+    sec, nanosec, n = _STAMP_LENGTH.unpack_from(data, HEADER_SIZE + at)
+    end = start + n
+    if nanosec >= NS_PER_S or not n or end > len(data):
+        return None
+    try:
+        frame = data[start:end - 1].decode()
+    except UnicodeDecodeError:
+        return None
+    return sec * NS_PER_S + nanosec, frame, end
 
 
 def encode_features(stamp: int, frame_id: str, episode: int, iteration: int, u, v, depth=()) -> bytes:
@@ -138,34 +155,30 @@ def decode_feature_floats(data: bytes) -> FeatureFloats:
     """``decode_features``'s values (the same bits, the same DecodeErrors) as tuples of floats."""
     # The metrics node decodes two a step: bytes that fit are read in one pass, anything else field by field
     size = len(data)
-    if size >= 28 and data[0] == 0 and data[1] == 1:
-        sec, nanosec, n = _STAMP_LENGTH.unpack_from(data, HEADER_SIZE)
-        pos = _STRING_AT + n + (-n % 4)
-        if nanosec < NS_PER_S and n and pos + 12 <= size:
-            try:
-                frame = data[_STRING_AT:_STRING_AT + n - 1].decode()
-            except UnicodeDecodeError:
-                frame = None
-            if frame is not None:
-                episode, iteration, count = _U32X3.unpack_from(data, pos)
-                pos += 12
-                seqs = []
-                while True:
-                    if count:
-                        pos += (HEADER_SIZE - pos) % 8
-                        if count > size or pos + 8 * count > size:
-                            break
-                        seqs.append((_F64_RUNS[count] if count < len(_F64_RUNS) else struct.Struct(f"<{count}d"))
-                                    .unpack_from(data, pos))
-                        pos += 8 * count
-                    else:
-                        seqs.append(())
-                    if len(seqs) == 3:
-                        return FeatureFloats(sec * NS_PER_S + nanosec, frame, episode, iteration, *seqs)
-                    if pos + 4 > size:
+    header = _header_in_one_pass(data)
+    if header is not None:
+        stamp, frame, pos = header
+        pos += (HEADER_SIZE - pos) % 4
+        if pos + 12 <= size:
+            episode, iteration, count = _U32X3.unpack_from(data, pos)
+            pos += 12
+            seqs = []
+            while True:
+                if count:
+                    pos += (HEADER_SIZE - pos) % 8
+                    if count > size or pos + 8 * count > size:
                         break
-                    (count,) = _U32.unpack_from(data, pos)
-                    pos += 4
+                    seqs.append((_F64_RUNS[count] if count < len(_F64_RUNS) else struct.Struct(f"<{count}d"))
+                                .unpack_from(data, pos))
+                    pos += 8 * count
+                else:
+                    seqs.append(())
+                if len(seqs) == 3:
+                    return FeatureFloats(stamp, frame, episode, iteration, *seqs)
+                if pos + 4 > size:
+                    break
+                (count,) = _U32.unpack_from(data, pos)
+                pos += 4
     r = Reader(data)
     stamp, frame = r.header()
     episode, iteration = r.unpack(_U32X2)
@@ -212,19 +225,13 @@ def _pose_struct(frame_id: str) -> struct.Struct:
 
 def decode_pose(data: bytes) -> tuple[int, str, tuple, tuple]:
     """(stamp, frame_id, position (x, y, z), quaternion (x, y, z, w))."""
-    size = len(data)
-    if size >= 16 and data[0] == 0 and data[1] == 1:  # in one pass when the bytes fit, else field by field
-        sec, nanosec, n = _STAMP_LENGTH.unpack_from(data, HEADER_SIZE)
-        pos = _STRING_AT + n
+    header = _header_in_one_pass(data)  # in one pass when the bytes fit, else field by field
+    if header is not None:
+        stamp, frame, pos = header
         pos += (HEADER_SIZE - pos) % 8
-        if nanosec < NS_PER_S and n and pos + _VEC7.size <= size:
-            try:
-                frame = data[_STRING_AT:_STRING_AT + n - 1].decode()
-            except UnicodeDecodeError:
-                pass
-            else:
-                values = _VEC7.unpack_from(data, pos)
-                return sec * NS_PER_S + nanosec, frame, values[:3], values[3:]
+        if pos + _VEC7.size <= len(data):
+            values = _VEC7.unpack_from(data, pos)
+            return stamp, frame, values[:3], values[3:]
     r = Reader(data)
     stamp, frame = r.header()
     values = r.unpack(_VEC7, align=8)
@@ -286,11 +293,11 @@ def encode_status(stamp: int, frame_id: str, code: int, law_status: int, method:
 
 def decode_status(data: bytes) -> Status:
     size = len(data)
-    if size >= 16 and data[0] == 0 and data[1] == 1:  # in one pass when the bytes fit, else field by field
-        sec, nanosec, n = _STAMP_LENGTH.unpack_from(data, HEADER_SIZE)
-        codes = _STRING_AT + n
+    header = _header_in_one_pass(data)  # in one pass when the bytes fit, else field by field
+    if header is not None:
+        stamp, frame, codes = header
         at = codes + 2 + (-(codes + 2) % 4)  # the method's length prefix
-        if nanosec < NS_PER_S and n and at + 4 <= size:
+        if at + 4 <= size:
             (m,) = _U32.unpack_from(data, at)
             pos = at + 4 + m
             pos += -pos % 4  # episode, iteration
@@ -299,15 +306,14 @@ def decode_status(data: bytes) -> Status:
                 error, k = _F64_U32.unpack_from(data, last)
                 if k and last + 12 + k <= size:
                     try:
-                        frame = data[_STRING_AT:_STRING_AT + n - 1].decode()
                         method = data[at + 4:at + 3 + m].decode()
                         message = data[last + 12:last + 11 + k].decode()
                     except UnicodeDecodeError:
                         pass
                     else:
                         episode, iteration = _U32X2.unpack_from(data, pos)
-                        return Status(sec * NS_PER_S + nanosec, frame, data[codes], data[codes + 1], method, episode,
-                                      iteration, error, message)
+                        return Status(stamp, frame, data[codes], data[codes + 1], method, episode, iteration,
+                                      error, message)
     r = Reader(data)
     stamp, frame = r.header()
     code, law_status = r.u8(), r.u8()
@@ -426,16 +432,9 @@ def marker_array_parts(stamp: int, frame_id: str, lines: list[Lines], delete_all
 
 def marker_array_stamp(data: bytes) -> int:
     """The stamp [ns] of a MarkerArray: its first marker's (every array here stamps all its markers alike)."""
-    size = len(data)
-    if size >= 20 and data[0] == 0 and data[1] == 1:  # in one pass when the bytes fit, else field by field
-        count, sec, nanosec, n = _U32_STAMP_LENGTH.unpack_from(data, HEADER_SIZE)
-        if count and nanosec < NS_PER_S and n and _U32.size + _STRING_AT + n <= size:
-            try:
-                data[_U32.size + _STRING_AT:_U32.size + _STRING_AT + n - 1].decode()
-            except UnicodeDecodeError:
-                pass
-            else:
-                return sec * NS_PER_S + nanosec
+    header = _header_in_one_pass(data, _U32.size)  # in one pass when the bytes fit, else field by field
+    if header is not None and _U32.unpack_from(data, HEADER_SIZE)[0]:  # past the marker count
+        return header[0]
     r = Reader(data)
     (n,) = r.unpack(_U32)
     if not n:
