@@ -129,10 +129,28 @@ def test_the_choice_table_is_ranks_first_method_of_every_cell(seed):
     assert recommend.choice_table(one_schedule, "t1")[1] == _choice_by_rank(one_schedule, "t1")
 
 
+def _pandas_ranking(rows):
+    """rank's rows with each mean as pandas takes it (Series.mean of the group's column): the reference of
+    recommend._rankings' sums."""
+    keys = ["method", "gain_schedule"] if "gain_schedule" in rows.columns else ["method"]
+    ranked = []
+    for key, g in rows.groupby(keys, sort=False):
+        ranked.append({"method": key[0], "gain_schedule": key[1] if len(key) > 1 else "constant",
+                       "episodes": len(g), "success_rate": float((g["halt_reason"] == "success").mean()),
+                       "mean_camera_excursion_m": float(g["max_camera_excursion_m"].mean()),
+                       "mean_iterations": float(g["iterations"].mean())})
+    ranked.sort(key=lambda r: (-r["success_rate"], r["mean_camera_excursion_m"], r["mean_iterations"], r["method"]))
+    if len({r["gain_schedule"] for r in ranked}) == 1:
+        for r in ranked:
+            r.pop("gain_schedule")
+    return ranked
+
+
 def test_each_cells_ranking_from_one_grouping_is_ranks_to_the_bit():
     results = _random_results(3)
     results = results[results["value"] != 40.0 + 1e-10]
-    cells = recommend._cell_rankings(results)
+    cells = recommend._rankings(results, ("value", "noise_px"))
     assert len(cells) == 3 * 3 + 1
     for (value, noise), ranked in cells.items():
         assert ranked == recommend.rank(results, "t1", value, noise).rows
+        assert ranked == _pandas_ranking(results[(results["value"] == value) & (results["noise_px"] == noise)])

@@ -97,19 +97,7 @@ def rank(results: pd.DataFrame, task: str, value: float, noise_px: float, depth_
     noise_at, note = _nearest(sorted(set(rows["noise_px"].astype(float))), float(noise_px), "noise", "px")
     notes += [note] if note else []
     rows = rows[(rows["noise_px"] - noise_at).abs() <= 1e-9]
-    keys = ["method", "gain_schedule"] if "gain_schedule" in rows.columns else ["method"]
-    ranked = []
-    for key, g in rows.groupby(keys, sort=False):
-        key = key if isinstance(key, tuple) else (key,)
-        success = g["halt_reason"] == "success"
-        ranked.append({"method": key[0], "gain_schedule": key[1] if len(key) > 1 else "constant",
-                       "episodes": len(g), "success_rate": float(success.mean()),
-                       "mean_camera_excursion_m": float(g["max_camera_excursion_m"].mean()),
-                       "mean_iterations": float(g["iterations"].mean())})
-    ranked.sort(key=lambda r: (-r["success_rate"], r["mean_camera_excursion_m"], r["mean_iterations"], r["method"]))
-    if len({r["gain_schedule"] for r in ranked}) == 1:
-        for r in ranked:
-            r.pop("gain_schedule")
+    ranked = _rankings(rows)[()]
     cell = {"task": task, "value": value_at, "noise_px": noise_at, "depth_mode": depth_mode, "platform": platform}
     return Ranking(ranked, notes, True, cell)
 
@@ -128,20 +116,22 @@ def _mean(values: np.ndarray) -> float:
     return float(values.sum() / float(values.size - np.count_nonzero(missing)))
 
 
-def _cell_rankings(rows: pd.DataFrame) -> dict[tuple, list[dict]]:
-    """``rank(...).rows`` of every (value, noise_px) of ``rows`` (one task, depth mode and platform), keyed by the
-    exact stored floats, from one grouping of the table: per cell its methods (and gain schedules) in order of
-    first appearance, each mean as ``rank`` takes it (the success rate and the mean iterations are exact sums of
-    integers over the count; the excursion ``_mean`` of the group's rows in table order), then ``rank``'s sort."""
-    keys = ["method", "gain_schedule"] if "gain_schedule" in rows.columns else ["method"]
+def _rankings(rows: pd.DataFrame, cell_keys: tuple[str, ...] = ()) -> dict[tuple, list[dict]]:
+    """``rank``'s rows (its ``Ranking.rows``) of each group of ``rows`` by ``cell_keys`` (none: all ``rows``, key
+    ()), keyed by the groups' exact stored values, from one grouping of the table: per group its methods (and
+    gain schedules) in order of first appearance, each with its episodes, success rate, mean camera excursion
+    (``_mean``: ``Series.mean``'s value) and mean iterations, best first."""
+    keys = [*cell_keys, "method", *(["gain_schedule"] if "gain_schedule" in rows.columns else [])]
     success = (rows["halt_reason"] == "success").to_numpy(dtype=bool)
     excursion = rows["max_camera_excursion_m"].to_numpy(dtype=float)
     iterations = rows["iterations"].to_numpy()
+    c = len(cell_keys)
     cells: dict[tuple, list[dict]] = {}
-    for key, where in rows.groupby(["value", "noise_px", *keys], sort=False).indices.items():
-        ranked = cells.setdefault((key[0], key[1]), [])
+    for key, where in rows.groupby(keys, sort=False).indices.items():
+        key = key if isinstance(key, tuple) else (key,)
+        ranked = cells.setdefault(key[:c], [])
         n = len(where)
-        ranked.append({"method": key[2], "gain_schedule": key[3] if len(key) > 3 else "constant",
+        ranked.append({"method": key[c], "gain_schedule": key[c + 1] if len(key) > c + 1 else "constant",
                        "episodes": n, "success_rate": int(np.count_nonzero(success[where])) / float(n),
                        "mean_camera_excursion_m": _mean(excursion[where]),
                        "mean_iterations": int(iterations[where].sum()) / float(n)})
@@ -158,7 +148,7 @@ def choice_table(results: pd.DataFrame, task: str, depth_mode: str = "true",
     """The best method of every stored (value, noise) of ``task``, as (header, rows) of a table: one row per
     value, one column per noise level, each cell ``method (success %, excursion m)``; a cell whose choice
     differs from the row above is marked ``(changes)``. Empty rows when nothing is stored. Each cell is
-    ``rank``'s first method: from one grouping of the table (``_cell_rankings``) where the cell's value and
+    ``rank``'s first method: from one grouping of the table (``_rankings`` by value and noise) where the cell's value and
     noise are the only stored ones within rank's tolerance, else by ``rank`` itself."""
     platform = platform_name(platform)
     rows = results[(results["task"] == task) & (results["depth_mode"] == depth_mode)
@@ -166,7 +156,7 @@ def choice_table(results: pd.DataFrame, task: str, depth_mode: str = "true",
     noises = sorted(set(rows["noise_px"].astype(float)))
     values = sorted(set(rows["value"].astype(float)))
     header = [f"{task} value [{TASKS[task].unit}]"] + [f"noise {n:g} px" for n in noises]
-    cells = _cell_rankings(rows) if len(rows) else {}
+    cells = _rankings(rows, ("value", "noise_px")) if len(rows) else {}
     body, previous = [], {}
     for value in values:
         line = [f"{value:g}"]
