@@ -136,11 +136,7 @@ class SceneEncoder:
         arm = arm_points is not None
         arm_bytes = np.ascontiguousarray(arm_points, dtype="<f8").reshape(-1, 3).tobytes() if arm else b""
         if first or not path_bytes or (arm and not arm_bytes):  # another layout than the steps' one
-            lines = [self._target,
-                     wire.Lines("frustum", 0, wire.LINE_LIST, LINE_WIDTH_M, FRUSTUM_RGBA, frustum),
-                     wire.Lines("path", 0, wire.LINE_STRIP, LINE_WIDTH_M, PATH_RGBA, path_bytes)]
-            if arm:
-                lines.append(wire.Lines("arm", 0, wire.LINE_STRIP, ARM_WIDTH_M, ARM_RGBA, arm_bytes))
+            lines = self._lines(frustum, path_bytes, arm_bytes if arm else None)
             return wire.encode_marker_array(stamp, self.frame_id, lines, delete_all_first=first)
         parts = (self._parts.get(arm) or self._layout(arm)).copy()
         target, frustum_at, path_at, arm_at = _STAMPS
@@ -158,9 +154,15 @@ class SceneEncoder:
         """The pieces of a step's array (after the first, a path with points, an arm with points when ``arm``):
         their sizes and alignment do not depend on the point counts (points take multiples of 8 bytes)."""
         point = bytes(wire.POINT_BYTES)
-        lines = [self._target, wire.Lines("frustum", 0, wire.LINE_LIST, LINE_WIDTH_M, FRUSTUM_RGBA, point * 16),
-                 wire.Lines("path", 0, wire.LINE_STRIP, LINE_WIDTH_M, PATH_RGBA, point)]
-        if arm:
-            lines.append(wire.Lines("arm", 0, wire.LINE_STRIP, ARM_WIDTH_M, ARM_RGBA, point))
+        lines = self._lines(point * 16, point, point if arm else None)
         self._parts[arm] = parts = wire.marker_array_parts(0, self.frame_id, lines)
         return parts
+
+    def _lines(self, frustum: bytes, path: bytes, arm: bytes | None) -> list[wire.Lines]:
+        """The markers of a measurement: the target, the frustum's and the path's points, the arm's (None: no
+        arm), each as its bytes."""
+        lines = [self._target, wire.Lines("frustum", 0, wire.LINE_LIST, LINE_WIDTH_M, FRUSTUM_RGBA, frustum),
+                 wire.Lines("path", 0, wire.LINE_STRIP, LINE_WIDTH_M, PATH_RGBA, path)]
+        if arm is not None:
+            lines.append(wire.Lines("arm", 0, wire.LINE_STRIP, ARM_WIDTH_M, ARM_RGBA, arm))
+        return lines
